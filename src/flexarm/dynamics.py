@@ -1,0 +1,411 @@
+"""The rigid-body side of a flexible-joint arm: ``RigidArm`` over one Pinocchio model.
+
+Link equation (2.2.5) without the spring: ``M(q) q̈ + C(q, q̇) q̇ + G(q) + D q̇ = τ``.
+
+* ``M`` is the joint-space inertia (CRBA), symmetric positive definite.
+* ``C`` is Pinocchio's ``computeCoriolisMatrix``: the Christoffel form (2.3.1), so Ṁ - 2C is skew
+  (property P1) and ``C(q, x) y = C(q, y) x`` (property P2).
+* ``G`` is the generalised gravity, ``D`` the link viscous damping (from the URDF's
+  ``<dynamics damping>`` unless given).
+* ``regressor(q, v, a)`` gives Y with ``M a + C(q, v) v + G = Y π`` (P5; π holds 10 inertial parameters
+  per body, Pinocchio's order m, mx, my, mz, Ixx, Ixy, Iyy, Ixz, Iyz, Izz about the joint frame);
+  ``regressor(q, v, a_r, v_ref=v_r)`` is the Slotine-Li regressor ``M a_r + C(q, v) v_r + G``.
+
+Coordinates: ``q`` is always the vector of joint coordinates, shape ``(n,)`` with ``n = model.nv``
+(angles in rad for revolute and continuous joints, metres for prismatic ones). For continuous
+(unbounded) joints Pinocchio stores (cos, sin) pairs, so ``model.nq > n``; :meth:`RigidArm.config`
+builds that Pinocchio configuration internally and every method takes plain angles.
+
+Shapes are checked on every call (cheaply); finiteness is checked where data enters flexarm
+(constructors, the simulator), not on every dynamics call.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from flexarm.errors import ConfigError
+
+#: Names of the 10 dynamic parameters of one body, in Pinocchio's order.
+PARAMETER_KINDS = ("M", "MX", "MY", "MZ", "XX", "XY", "YY", "XZ", "YZ", "ZZ")
+# Preference when choosing which parameter of a dependent group stays (lead) in the base set:
+# rotational inertias about the axis first, then first moments, masses last (Khalil-style names).
+_LEAD_PREFERENCE = ("ZZ", "XX", "YY", "XY", "XZ", "YZ", "MX", "MY", "MZ", "M")
+
+_REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
+_CONTINUOUS = {"JointModelRUBX", "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned"}
+_PRISMATIC = {"JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"}
+
+
+def _joint_kind(shortname: str) -> str | None:
+    if shortname in _REVOLUTE:
+        return "revolute"
+    if shortname in _CONTINUOUS:
+        return "continuous"
+    if shortname in _PRISMATIC:
+        return "prismatic"
+    return None
+
+
+@dataclass(frozen=True)
+class BaseParameters:
+    """Identifiable (base) inertial parameters of an arm.
+
+    ``π_b = K π`` and ``Y π = Y_b π_b`` with ``Y_b = Y[:, columns]`` for every π whose structurally
+    zero entries (``dropped``) are zero.
+
+    Attributes
+    ----------
+    names : tuple of str
+        One name per base parameter: the lead parameter (e.g. ``"ZZ1"``), suffixed ``R`` when other
+        parameters are regrouped into it (``"ZZ1R"``).
+    columns : ndarray of int, shape (r,)
+        Columns of the full regressor that form the base regressor.
+    K : ndarray, shape (r, p)
+        Linear map from the full parameter vector π (p = 10 × bodies) to π_b.
+    dropped : ndarray of int
+        Parameters treated as structurally zero (only with ``drop_zero``/``structural_zeros``).
+    combinations : tuple of str
+        Human-readable ``π_b`` definitions, e.g. ``"ZZ1 + 0.189225*M2"``.
+    """
+
+    names: tuple[str, ...]
+    columns: np.ndarray
+    K: np.ndarray
+    dropped: np.ndarray
+    combinations: tuple[str, ...]
+
+    @property
+    def size(self) -> int:
+        return len(self.names)
+
+    def project(self, pi: np.ndarray) -> np.ndarray:
+        """π (p,) -> π_b (r,)."""
+        return self.K @ pi
+
+    def reduce(self, Y: np.ndarray) -> np.ndarray:
+        """Full regressor (n, p) -> base regressor (n, r)."""
+        return Y[:, self.columns]
+
+
+class RigidArm:
+    """A fixed-base serial or tree arm with 1-DOF joints, wrapping one ``pin.Model``/``pin.Data``.
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+        Fixed-base model whose joints are all revolute, continuous or prismatic (1 DOF each).
+    name : str, optional
+        Display name.
+    ee_frame : str, optional
+        End-effector frame for Cartesian quantities; default: the last body frame.
+    damping : float or array_like (n,), optional
+        Link viscous damping D [N m s/rad]; default: the model's (URDF ``<dynamics damping>``).
+    geometry : callable, optional
+        ``() -> (visual GeometryModel, collision GeometryModel)``, called once on first use.
+    """
+
+    def __init__(self, model: pin.Model, *, name: str | None = None, ee_frame: str | None = None,
+                 damping=None, geometry: Callable[[], tuple] | None = None, source: str | None = None):
+        kinds = []
+        for j in range(1, model.njoints):
+            short = model.joints[j].shortname()
+            kind = _joint_kind(short)
+            if kind is None:
+                raise ConfigError(
+                    f"joint {model.names[j]!r} is a {short} with {model.joints[j].nv} DOF: flexarm needs a "
+                    "fixed-base arm whose joints are revolute, continuous or prismatic (is this a "
+                    "floating-base model?)"
+                )
+            kinds.append(kind)
+        if model.nv == 0:
+            raise ConfigError(f"model {model.name!r} has no moving joint")
+        self.model = model
+        self.data = model.createData()
+        self.name = name or model.name
+        self.source = source
+        self.n = model.nv
+        self.joint_names: tuple[str, ...] = tuple(model.names[1:])
+        self.joint_kinds: tuple[str, ...] = tuple(kinds)
+        self._shape = (self.n,)
+        unb = [j for j in range(1, model.njoints) if kinds[j - 1] == "continuous"]
+        self._continuous = bool(unb)
+        if unb:
+            plain = [j for j in range(1, model.njoints) if kinds[j - 1] != "continuous"]
+            self._q_plain = np.array([model.idx_qs[j] for j in plain], dtype=int)
+            self._v_plain = np.array([model.idx_vs[j] for j in plain], dtype=int)
+            self._q_cos = np.array([model.idx_qs[j] for j in unb], dtype=int)
+            self._v_unb = np.array([model.idx_vs[j] for j in unb], dtype=int)
+        self.damping = self._damping(damping)
+        self._ee = self._frame_id(ee_frame) if ee_frame else self._default_ee()
+        self.ee_frame = model.frames[self._ee].name
+        self._geometry_factory = geometry
+        self.pi = np.concatenate([model.inertias[j].toDynamicParameters() for j in range(1, model.njoints)])
+        self.parameter_names = tuple(f"{k}{j}" for j in range(1, model.njoints) for k in PARAMETER_KINDS)
+        self._check_mass()
+
+    # ----------------------------------------------------------------- construction helpers
+    def _damping(self, damping) -> np.ndarray:
+        if damping is None:
+            return np.array(self.model.damping, dtype=float)
+        d = np.broadcast_to(np.asarray(damping, dtype=float), self._shape).copy() if np.ndim(damping) == 0 \
+            else np.asarray(damping, dtype=float)
+        if d.shape != self._shape:
+            raise ConfigError(f"damping has shape {d.shape}, expected ({self.n},) or a scalar")
+        for i, val in enumerate(d):
+            if not np.isfinite(val) or val < 0:
+                raise ConfigError(f"damping of joint {self.joint_names[i]!r} is {val}; it must be finite and >= 0")
+        return d
+
+    def _default_ee(self) -> int:
+        bodies = [i for i, f in enumerate(self.model.frames) if f.type == pin.BODY]
+        return bodies[-1]
+
+    def _frame_id(self, frame: str) -> int:
+        if not self.model.existFrame(frame):
+            names = [f.name for f in self.model.frames]
+            raise ConfigError(f"frame {frame!r} does not exist in {self.name!r}; frames: {names}")
+        if self.model.existFrame(frame, pin.BODY):
+            return self.model.getFrameId(frame, pin.BODY)
+        return [i for i, f in enumerate(self.model.frames) if f.name == frame][0]
+
+    def _check_mass(self) -> None:
+        """M(q) must be positive definite: every joint must move some mass."""
+        rng = np.random.default_rng(12345)
+        for q in (self.neutral(), self.random_configuration(rng)):
+            M = self.M(q)
+            try:
+                np.linalg.cholesky(M)
+            except np.linalg.LinAlgError:
+                diag = np.diag(M)
+                bad = [self.joint_names[i] for i in range(self.n) if diag[i] <= 1e-12 * max(diag.max(), 1e-300)]
+                which = f"joint(s) {bad} move(s) no mass" if bad else "the inertia matrix is singular"
+                raise ConfigError(
+                    f"{self.name}: M(q) is not positive definite ({which}): a link moved by a joint has "
+                    "non-positive mass or inertia"
+                ) from None
+
+    # ----------------------------------------------------------------- coordinates
+    def check(self, x, name: str = "q") -> np.ndarray:
+        """``x`` as a float64 array of shape (n,), or a ConfigError naming ``name``."""
+        if type(x) is np.ndarray and x.shape == self._shape and x.dtype == np.float64:
+            return x
+        arr = np.asarray(x, dtype=float)
+        if arr.shape != self._shape:
+            hint = ""
+            if self._continuous and arr.shape == (self.model.nq,):
+                hint = " (this looks like Pinocchio's cos/sin configuration: pass joint angles, see arm.angles())"
+            raise ConfigError(
+                f"{name} has shape {arr.shape}, expected ({self.n},) for the joints of {self.name!r}{hint}"
+            )
+        return arr
+
+    def config(self, q) -> np.ndarray:
+        """Joint coordinates (n,) -> Pinocchio configuration (nq,) (cos/sin for continuous joints)."""
+        q = self.check(q)
+        if not self._continuous:
+            return q
+        out = np.empty(self.model.nq)
+        out[self._q_plain] = q[self._v_plain]
+        out[self._q_cos] = np.cos(q[self._v_unb])
+        out[self._q_cos + 1] = np.sin(q[self._v_unb])
+        return out
+
+    def angles(self, q_pin) -> np.ndarray:
+        """Pinocchio configuration (nq,) -> joint coordinates (n,) (continuous angles in (-π, π])."""
+        q_pin = np.asarray(q_pin, dtype=float)
+        if q_pin.shape != (self.model.nq,):
+            raise ConfigError(f"q_pin has shape {q_pin.shape}, expected ({self.model.nq},)")
+        if not self._continuous:
+            return q_pin.copy()
+        out = np.empty(self.n)
+        out[self._v_plain] = q_pin[self._q_plain]
+        out[self._v_unb] = np.arctan2(q_pin[self._q_cos + 1], q_pin[self._q_cos])
+        return out
+
+    @property
+    def position_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower (n,), upper (n,)) joint limits; ±inf for continuous joints."""
+        lo, hi = np.full(self.n, -np.inf), np.full(self.n, np.inf)
+        for j in range(1, self.model.njoints):
+            if self.joint_kinds[j - 1] != "continuous":
+                iq, iv = self.model.idx_qs[j], self.model.idx_vs[j]
+                lo[iv], hi[iv] = self.model.lowerPositionLimit[iq], self.model.upperPositionLimit[iq]
+        return lo, hi
+
+    def neutral(self) -> np.ndarray:
+        """Pinocchio's neutral configuration as joint coordinates (n,)."""
+        return self.angles(pin.neutral(self.model))
+
+    def random_configuration(self, rng: np.random.Generator) -> np.ndarray:
+        """Uniform inside finite joint limits, in [-π, π] where a limit is missing or infinite."""
+        lo, hi = self.position_limits
+        bounded = np.isfinite(lo) & np.isfinite(hi) & (hi - lo < 1e6)
+        lo, hi = np.where(bounded, lo, -np.pi), np.where(bounded, hi, np.pi)
+        return rng.uniform(lo, hi)
+
+    # ----------------------------------------------------------------- dynamics
+    def M(self, q) -> np.ndarray:
+        """Joint-space inertia matrix M(q), shape (n, n), symmetric positive definite [kg m²]."""
+        return pin.crba(self.model, self.data, self.config(q)).copy()
+
+    def C(self, q, v) -> np.ndarray:
+        """Coriolis/centrifugal matrix C(q, q̇) of (2.3.1) (Christoffel form), shape (n, n)."""
+        return pin.computeCoriolisMatrix(self.model, self.data, self.config(q), self.check(v, "v")).copy()
+
+    def G(self, q) -> np.ndarray:
+        """Generalised gravity G(q), shape (n,) [N m]."""
+        return pin.computeGeneralizedGravity(self.model, self.data, self.config(q)).copy()
+
+    def nle(self, q, v) -> np.ndarray:
+        """C(q, q̇) q̇ + G(q), shape (n,) [N m]."""
+        return pin.nonLinearEffects(self.model, self.data, self.config(q), self.check(v, "v")).copy()
+
+    def inverse_dynamics(self, q, v, a) -> np.ndarray:
+        """τ = M a + C(q, v) v + G + D v, shape (n,) [N m] (RNEA plus link damping)."""
+        v = self.check(v, "v")
+        return pin.rnea(self.model, self.data, self.config(q), v, self.check(a, "a")) + self.damping * v
+
+    def forward_dynamics(self, q, v, tau) -> np.ndarray:
+        """q̈ from M q̈ + C v + G + D v = τ (ABA, no explicit inverse), shape (n,) [rad/s²]."""
+        v = self.check(v, "v")
+        return pin.aba(self.model, self.data, self.config(q), v, self.check(tau, "tau") - self.damping * v).copy()
+
+    def kinetic_energy(self, q, v) -> float:
+        """½ q̇ᵀ M(q) q̇ [J]."""
+        return float(pin.computeKineticEnergy(self.model, self.data, self.config(q), self.check(v, "v")))
+
+    def potential_energy(self, q) -> float:
+        """Gravitational potential energy E_p1(q) [J] (zero reference at the base origin)."""
+        return float(pin.computePotentialEnergy(self.model, self.data, self.config(q)))
+
+    # ----------------------------------------------------------------- regressors (P5)
+    def regressor(self, q, v, a, v_ref=None) -> np.ndarray:
+        """Joint torque regressor, shape (n, p), p = 10 × bodies.
+
+        ``v_ref is None``: ``Y(q, v, a) π = M a + C(q, v) v + G``.
+        Otherwise the Slotine-Li regressor ``Y π = M a + C(q, v) v_ref + G`` (``a`` is then q̈_r),
+        obtained by polarisation of Pinocchio's regressor (C is the Christoffel form, bilinear and
+        symmetric in its velocity arguments):
+        ``Y(q, v, v_r, a_r) = Y(q, 0, a_r) + ¼ [Y(q, v + v_r, 0) - Y(q, v - v_r, 0)]``.
+        """
+        qp, v, a = self.config(q), self.check(v, "v"), self.check(a, "a")
+        reg = pin.computeJointTorqueRegressor
+        if v_ref is None:
+            return reg(self.model, self.data, qp, v, a).copy()
+        v_ref = self.check(v_ref, "v_ref")
+        zero = np.zeros(self.n)
+        Y = reg(self.model, self.data, qp, zero, a).copy()
+        Yp = reg(self.model, self.data, qp, v + v_ref, zero).copy()
+        Y += 0.25 * (Yp - reg(self.model, self.data, qp, v - v_ref, zero))
+        return Y
+
+    def base_parameters(self, *, drop_zero: bool = False, structural_zeros: Sequence[str] = (),
+                        samples: int | None = None, seed: int = 0, tol: float = 1e-8) -> BaseParameters:
+        """Identifiable parameter combinations from a QR of stacked regressors at random states.
+
+        Parameters
+        ----------
+        drop_zero : bool
+            Treat parameters that are exactly zero in this arm's URDF (e.g. a point mass's rotational
+            inertia, a first moment off the link line) as structurally zero.
+        structural_zeros : sequence of str
+            Further parameter names (``"MY2"``, ...) to treat as structurally zero.
+        samples, seed :
+            Number of random states (default enough for 3 rows per parameter) and RNG seed.
+        tol : float
+            A column is dependent when its component orthogonal to the preceding columns is below
+            ``tol`` times its norm.
+        """
+        return _base_parameters_cached(self, bool(drop_zero), tuple(structural_zeros), samples, seed, tol)
+
+    # ----------------------------------------------------------------- kinematics
+    def frame_placement(self, q, frame: str | None = None) -> pin.SE3:
+        """World placement of a frame (default: the end-effector frame)."""
+        fid = self._ee if frame is None else self._frame_id(frame)
+        pin.forwardKinematics(self.model, self.data, self.config(q))
+        return pin.updateFramePlacement(self.model, self.data, fid).copy()
+
+    def frame_position(self, q, frame: str | None = None) -> np.ndarray:
+        """World position of a frame (default: the end effector), shape (3,) [m]."""
+        return self.frame_placement(q, frame).translation.copy()
+
+    def frame_jacobian(self, q, frame: str | None = None) -> np.ndarray:
+        """Frame Jacobian in LOCAL_WORLD_ALIGNED, shape (6, n): rows 0:3 linear, 3:6 angular velocity."""
+        fid = self._ee if frame is None else self._frame_id(frame)
+        return pin.computeFrameJacobian(self.model, self.data, self.config(q), fid,
+                                        pin.LOCAL_WORLD_ALIGNED).copy()
+
+    # ----------------------------------------------------------------- geometry (lazy)
+    @functools.cached_property
+    def _geometry(self) -> tuple:
+        if self._geometry_factory is None:
+            return pin.GeometryModel(), pin.GeometryModel()
+        return self._geometry_factory()
+
+    @property
+    def visual_model(self) -> pin.GeometryModel:
+        """Visual geometry (built on first access)."""
+        return self._geometry[0]
+
+    @property
+    def collision_model(self) -> pin.GeometryModel:
+        """Collision geometry (built on first access)."""
+        return self._geometry[1]
+
+    def copy(self) -> RigidArm:
+        """An independent arm (own ``pin.Data``) sharing the model: safe to use from another thread."""
+        other = object.__new__(RigidArm)
+        other.__dict__.update({k: v for k, v in self.__dict__.items() if k != "data"})
+        other.data = self.model.createData()
+        return other
+
+    def __repr__(self) -> str:
+        kinds = ", ".join(f"{n}:{k[0]}" for n, k in zip(self.joint_names, self.joint_kinds, strict=True))
+        return f"RigidArm({self.name!r}, n={self.n}, joints=[{kinds}], ee={self.ee_frame!r})"
+
+
+@functools.lru_cache(maxsize=32)
+def _base_parameters_cached(arm: RigidArm, drop_zero: bool, structural_zeros: tuple[str, ...],
+                            samples: int | None, seed: int, tol: float) -> BaseParameters:
+    p = arm.pi.size
+    unknown = [s for s in structural_zeros if s not in arm.parameter_names]
+    if unknown:
+        raise ConfigError(f"structural_zeros names unknown parameters {unknown}; names are like 'MY2', 'ZZ1'")
+    zero = np.zeros(p, dtype=bool)
+    if drop_zero:
+        zero |= np.abs(arm.pi) <= 1e-12 * max(np.abs(arm.pi).max(), 1e-300)
+    for s in structural_zeros:
+        zero[arm.parameter_names.index(s)] = True
+    rng = np.random.default_rng(seed)
+    count = samples or int(np.ceil(3 * p / arm.n)) + 10
+    W = np.vstack([arm.regressor(arm.random_configuration(rng), rng.standard_normal(arm.n),
+                                 rng.standard_normal(arm.n)) for _ in range(count)])
+    kinds = [name.rstrip("0123456789") for name in arm.parameter_names]
+    order = sorted((k for k in range(p) if not zero[k]),
+                   key=lambda k: (_LEAD_PREFERENCE.index(kinds[k]), k))
+    norms = np.linalg.norm(W, axis=0)
+    scale = norms.max()
+    R = np.linalg.qr(W[:, order], mode="r")
+    independent = [order[i] for i in range(len(order))
+                   if norms[order[i]] > 1e-12 * scale and abs(R[i, i]) > tol * norms[order[i]]]
+    dependent = [k for k in order if k not in independent]
+    cols = np.array(sorted(independent, key=lambda k: k), dtype=int)
+    beta, *_ = np.linalg.lstsq(W[:, cols], W[:, dependent], rcond=None) if dependent else (None,)
+    K = np.zeros((cols.size, p))
+    K[np.arange(cols.size), cols] = 1.0
+    if dependent:
+        beta[np.abs(beta) < 1e-9] = 0.0
+        K[:, dependent] = beta
+    names, combos = [], []
+    for i, c in enumerate(cols):
+        terms = [(K[i, k], arm.parameter_names[k]) for k in range(p) if k != c and K[i, k] != 0.0]
+        names.append(arm.parameter_names[c] + ("R" if terms else ""))
+        combos.append(" ".join([arm.parameter_names[c]] + [f"{'+' if w > 0 else '-'} {abs(w):.6g}*{nm}"
+                                                           for w, nm in terms]))
+    return BaseParameters(tuple(names), cols, K, np.flatnonzero(zero), tuple(combos))

@@ -1,0 +1,46 @@
+"""flexarm's documented error types.
+
+Every error flexarm raises on bad input derives from :class:`FlexarmError`. The configuration errors
+also derive from :class:`ValueError` so that generic callers can catch them the usual way.
+
+=====================  ======================================================================
+type                   raised when
+=====================  ======================================================================
+``ConfigError``        a constructor or function argument has a wrong shape, sign, value or is
+                       not finite (the message names the argument, the joint and the value)
+``URDFError``          a URDF cannot be read: missing file, malformed XML (with line), unsafe
+                       content, inconsistent kinematic tree, bad inertial values, missing mesh
+``UnknownRobotError``  a robot name is neither bundled nor in example-robot-data (lists the
+                       closest names)
+``DivergenceError``    a simulation produced a non-finite or runaway state (carries the time,
+                       the joint and the partial result)
+=====================  ======================================================================
+"""
+
+from __future__ import annotations
+
+
+class FlexarmError(Exception):
+    """Base class of all flexarm errors."""
+
+
+class ConfigError(FlexarmError, ValueError):
+    """Invalid argument: wrong shape, sign, non-finite value, ..."""
+
+
+class URDFError(FlexarmError, ValueError):
+    """A URDF could not be loaded safely and consistently."""
+
+
+class UnknownRobotError(FlexarmError, LookupError):
+    """A robot name that flexarm cannot resolve."""
+
+
+class DivergenceError(FlexarmError, RuntimeError):
+    """A simulation diverged; ``.result`` holds what was computed until then."""
+
+    def __init__(self, message: str, *, time: float | None = None, joint: int | None = None, result=None):
+        super().__init__(message)
+        self.time = time
+        self.joint = joint
+        self.result = result

@@ -1,0 +1,243 @@
+"""Hardened URDF reading and the structural checks flexarm makes before Pinocchio sees a file.
+
+Limits (refused with :class:`~flexarm.errors.URDFError`, in bounded time and memory):
+
+* at most :data:`MAX_URDF_BYTES` bytes of XML;
+* no DOCTYPE / entity declarations at all (URDF needs none: this rules out entity expansion
+  "billion laughs" and external entities (XXE)); no network access, no DTD loading;
+* at most :data:`MAX_LINKS` links and as many joints; the kinematic graph must be a tree
+  (one root, every link with at most one parent, no cycles, every link reachable);
+* finite numbers everywhere; masses >= 0; rotational inertias positive semidefinite and satisfying
+  the triangle inequality (a zero COM inertia is a point mass, which is allowed); non-negative
+  joint damping; non-zero joint axes;
+* mesh files must resolve inside the package folders given (or the URDF's own folder) and exist;
+  absolute paths and paths escaping those folders with ``..`` are refused.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from lxml import etree
+
+from flexarm.errors import URDFError
+
+MAX_URDF_BYTES = 20 * 1024 * 1024
+MAX_LINKS = 1000
+_FLOAT_ATTRS = {
+    "origin": ("xyz", "rpy"),
+    "axis": ("xyz",),
+    "mass": ("value",),
+    "inertia": ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"),
+    "dynamics": ("damping", "friction"),
+    "limit": ("lower", "upper", "effort", "velocity"),
+}
+
+
+def parse_xml(data: bytes, where: str) -> etree._Element:
+    """Parse URDF bytes with a parser that resolves no entities and loads nothing from outside."""
+    if len(data) > MAX_URDF_BYTES:
+        raise URDFError(f"{where}: {len(data)} bytes of XML exceeds the limit of {MAX_URDF_BYTES} bytes")
+    upper = data.upper()
+    if b"<!DOCTYPE" in upper or b"<!ENTITY" in upper:
+        raise URDFError(
+            f"{where}: the XML declares a DOCTYPE or entities; URDF needs neither and flexarm refuses "
+            "them (entity expansion / external entity attacks)"
+        )
+    parser = etree.XMLParser(
+        resolve_entities=False, no_network=True, load_dtd=False, dtd_validation=False,
+        huge_tree=False, remove_comments=True, remove_pis=True,
+    )
+    try:
+        root = etree.fromstring(data, parser=parser)
+    except etree.XMLSyntaxError as exc:
+        line, col = exc.position if exc.position else (exc.lineno, 0)
+        raise URDFError(f"{where}: malformed XML at line {line}, column {col}: {exc.msg}") from None
+    if root.tag != "robot":
+        raise URDFError(f"{where}: the root element is <{root.tag}>, expected <robot>")
+    if not root.get("name"):
+        raise URDFError(f"{where}: the <robot> element has no 'name' attribute")
+    return root
+
+
+def _floats(elem: etree._Element, attr: str, where: str) -> np.ndarray | None:
+    text = elem.get(attr)
+    if text is None:
+        return None
+    try:
+        vals = np.array([float(t) for t in text.split()], dtype=float)
+    except ValueError:
+        raise URDFError(f"{where}: <{elem.tag} {attr}={text!r}> is not a list of numbers") from None
+    if not np.all(np.isfinite(vals)):
+        raise URDFError(f"{where}: <{elem.tag} {attr}={text!r}> is not finite")
+    return vals
+
+
+def check_numbers(root: etree._Element, where: str) -> None:
+    """Every numeric attribute is a finite number."""
+    for tag, attrs in _FLOAT_ATTRS.items():
+        for elem in root.iter(tag):
+            owner = elem.getparent()
+            while owner is not None and owner.tag not in ("link", "joint"):
+                owner = owner.getparent()
+            label = f"{where}: {owner.tag} {owner.get('name')!r}" if owner is not None else where
+            for attr in attrs:
+                if tag == "limit" and attr in ("lower", "upper") and elem.get(attr) in ("-inf", "inf"):
+                    continue
+                _floats(elem, attr, label)
+
+
+def check_tree(root: etree._Element, where: str) -> None:
+    """Links and joints form one tree: unique names, known parents/children, one root, no cycle."""
+    links = [lk.get("name") for lk in root.findall("link")]
+    if len(links) > MAX_LINKS:
+        raise URDFError(f"{where}: {len(links)} links exceeds the limit of {MAX_LINKS}")
+    if not links:
+        raise URDFError(f"{where}: the robot has no <link>")
+    seen: set[str] = set()
+    for name in links:
+        if not name:
+            raise URDFError(f"{where}: a <link> has no 'name' attribute")
+        if name in seen:
+            raise URDFError(f"{where}: link name {name!r} is used twice")
+        seen.add(name)
+    parent_of: dict[str, str] = {}
+    children: dict[str, list[str]] = {name: [] for name in links}
+    joint_names: set[str] = set()
+    for joint in root.findall("joint"):
+        jname = joint.get("name")
+        if not jname:
+            raise URDFError(f"{where}: a <joint> has no 'name' attribute")
+        if jname in joint_names:
+            raise URDFError(f"{where}: joint name {jname!r} is used twice")
+        joint_names.add(jname)
+        p, c = joint.find("parent"), joint.find("child")
+        if p is None or c is None:
+            raise URDFError(f"{where}: joint {jname!r} lacks a <parent> or <child>")
+        parent, child = p.get("link"), c.get("link")
+        for role, link in (("parent", parent), ("child", child)):
+            if link not in children:
+                raise URDFError(f"{where}: joint {jname!r} names {role} link {link!r}, which does not exist")
+        if child in parent_of:
+            raise URDFError(
+                f"{where}: link {child!r} has two parent joints ({parent_of[child]!r} and {jname!r}): "
+                "the kinematic graph is not a tree"
+            )
+        parent_of[child] = jname
+        children[parent].append(child)
+    roots = [name for name in links if name not in parent_of]
+    if len(roots) != 1:
+        raise URDFError(
+            f"{where}: the kinematic graph must have exactly one root link, found {len(roots)}"
+            + (f" ({', '.join(roots[:5])})" if roots else " (every link has a parent: there is a cycle)")
+        )
+    reached, stack = set(), [roots[0]]
+    while stack:
+        link = stack.pop()
+        reached.add(link)
+        stack.extend(children[link])
+    if len(reached) != len(links):
+        missing = sorted(set(links) - reached)[:5]
+        raise URDFError(f"{where}: links {missing} are not reachable from root {roots[0]!r} (a cycle)")
+
+
+def check_inertials(root: etree._Element, where: str) -> None:
+    """Masses non-negative, COM inertias positive semidefinite with the triangle inequality."""
+    for link in root.findall("link"):
+        inertial = link.find("inertial")
+        if inertial is None:
+            continue
+        name = link.get("name")
+        mass_el, inertia_el = inertial.find("mass"), inertial.find("inertia")
+        mass = 0.0 if mass_el is None else float(mass_el.get("value", "0"))
+        if mass < 0:
+            raise URDFError(f"{where}: link {name!r} has mass {mass} kg; a mass must be >= 0")
+        if inertia_el is None:
+            continue
+        a = {k: float(inertia_el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+        inertia = np.array([[a["ixx"], a["ixy"], a["ixz"]], [a["ixy"], a["iyy"], a["iyz"]],
+                            [a["ixz"], a["iyz"], a["izz"]]])
+        scale = max(np.abs(inertia).max(), 1e-300)
+        eig = np.linalg.eigvalsh(inertia)
+        tol = 1e-9 * scale
+        if eig.min() < -tol:
+            raise URDFError(
+                f"{where}: link {name!r} has a rotational inertia that is not positive semidefinite "
+                f"(eigenvalues {np.array2string(eig, precision=4)} kg m^2)"
+            )
+        if mass == 0 and scale > 1e-300 and np.abs(inertia).max() > 0:
+            raise URDFError(f"{where}: link {name!r} has zero mass but a non-zero rotational inertia")
+        e0, e1, e2 = eig
+        if e0 + e1 < e2 - tol:
+            raise URDFError(
+                f"{where}: link {name!r} violates the triangle inequality of principal inertias "
+                f"({e0:.4g} + {e1:.4g} < {e2:.4g} kg m^2): no physical body has this inertia"
+            )
+
+
+def check_joints(root: etree._Element, where: str) -> None:
+    for joint in root.findall("joint"):
+        name = joint.get("name")
+        axis = joint.find("axis")
+        if axis is not None and joint.get("type") != "fixed":
+            xyz = _floats(axis, "xyz", f"{where}: joint {name!r}")
+            if xyz is not None and (xyz.shape != (3,) or np.linalg.norm(xyz) == 0):
+                raise URDFError(f"{where}: joint {name!r} has axis {axis.get('xyz')!r}; need 3 numbers, not all 0")
+        dyn = joint.find("dynamics")
+        if dyn is not None:
+            for attr in ("damping", "friction"):
+                if dyn.get(attr) is not None and float(dyn.get(attr)) < 0:
+                    raise URDFError(f"{where}: joint {name!r} has {attr} {dyn.get(attr)}; it must be >= 0")
+
+
+@dataclass(frozen=True)
+class MeshRef:
+    element: etree._Element
+    uri: str
+    path: Path
+
+
+def resolve_meshes(root: etree._Element, where: str, package_dirs: list[Path], base_dir: Path | None,
+                   check_exists: bool = True) -> list[MeshRef]:
+    """Resolve every ``<mesh filename>`` inside the allowed folders; refuse escapes and missing files."""
+    roots = [d.resolve() for d in package_dirs] + ([base_dir.resolve()] if base_dir is not None else [])
+    refs = []
+    for mesh in root.iter("mesh"):
+        uri = mesh.get("filename") or ""
+        owner = mesh.getparent()
+        while owner is not None and owner.tag != "link":
+            owner = owner.getparent()
+        label = f"{where}: link {owner.get('name') if owner is not None else '?'!r}"
+        if uri.startswith("package://"):
+            rel, candidates = uri[len("package://"):], [d / uri[len("package://"):] for d in package_dirs]
+        elif uri.startswith("file://"):
+            rel = uri[len("file://"):]
+            candidates = [Path(rel)] if base_dir is None else [base_dir / rel]
+        else:
+            rel = uri
+            candidates = [base_dir / rel] if base_dir is not None else [d / rel for d in package_dirs]
+        if not rel or os.path.isabs(rel) or ".." in Path(rel).parts:
+            raise URDFError(
+                f"{label} references mesh {uri!r}: absolute paths and '..' are refused; meshes must lie "
+                f"inside the package folders {[str(r) for r in roots]}"
+            )
+        found = None
+        for cand in candidates:
+            resolved = cand.resolve()
+            if not any(resolved.is_relative_to(r) for r in roots):
+                raise URDFError(f"{label} references mesh {uri!r}, which resolves outside the package folders")
+            if resolved.is_file():
+                found = resolved
+                break
+        if found is None:
+            if check_exists:
+                raise URDFError(
+                    f"{label} references mesh {uri!r}, which is not found (looked in "
+                    f"{[str(c) for c in candidates] or 'no package folder: pass package_dirs='})"
+                )
+            continue
+        refs.append(MeshRef(mesh, uri, found))
+    return refs
