@@ -172,7 +172,7 @@ class RigidArm:
             raise ConfigError(f"frame {frame!r} does not exist in {self.name!r}; frames: {names}")
         if self.model.existFrame(frame, pin.BODY):
             return self.model.getFrameId(frame, pin.BODY)
-        return [i for i, f in enumerate(self.model.frames) if f.name == frame][0]
+        return next(i for i, f in enumerate(self.model.frames) if f.name == frame)
 
     def _check_mass(self) -> None:
         """M(q) must be positive definite: every joint must move some mass."""
