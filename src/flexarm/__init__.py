@@ -4,9 +4,10 @@ Load any URDF arm into Pinocchio (:func:`load` -> :class:`RigidArm`), add Spong'
 layer, run the thesis's controllers and observers against it, and look at the results.
 """
 
-from flexarm import errors
+from flexarm import errors, flexjoint
 from flexarm.dynamics import BaseParameters, RigidArm
 from flexarm.errors import ConfigError, DivergenceError, FlexarmError, UnknownRobotError, URDFError
+from flexarm.flexjoint import FlexibleJointArm
 from flexarm.urdf import load, robots
 
 __version__ = "0.1.0"
@@ -16,11 +17,13 @@ __all__ = [
     "ConfigError",
     "DivergenceError",
     "FlexarmError",
+    "FlexibleJointArm",
     "RigidArm",
     "URDFError",
     "UnknownRobotError",
     "__version__",
     "errors",
+    "flexjoint",
     "load",
     "robots",
 ]

@@ -243,9 +243,14 @@ class RigidArm:
         return self.angles(pin.neutral(self.model))
 
     def random_configuration(self, rng: np.random.Generator) -> np.ndarray:
-        """Uniform inside finite joint limits, in [-π, π] where a limit is missing or infinite."""
+        """Uniform inside finite joint limits, in [-π, π] where a limit is missing, infinite or empty.
+
+        An empty range (``upper <= lower``, e.g. the ``lower="0" upper="0"`` that CAD exporters write for
+        "no limit", as in example-robot-data's double pendulum) counts as missing: sampling it would pin
+        the joint and make :meth:`base_parameters` see one configuration only.
+        """
         lo, hi = self.position_limits
-        bounded = np.isfinite(lo) & np.isfinite(hi) & (hi - lo < 1e6)
+        bounded = np.isfinite(lo) & np.isfinite(hi) & (hi > lo) & (hi - lo < 1e6)
         lo, hi = np.where(bounded, lo, -np.pi), np.where(bounded, hi, np.pi)
         return rng.uniform(lo, hi)
 
@@ -266,15 +271,18 @@ class RigidArm:
         """C(q, q̇) q̇ + G(q), shape (n,) [N m]."""
         return pin.nonLinearEffects(self.model, self.data, self.config(q), self.check(v, "v")).copy()
 
-    def inverse_dynamics(self, q, v, a) -> np.ndarray:
-        """τ = M a + C(q, v) v + G + D v, shape (n,) [N m] (RNEA plus link damping)."""
+    def inverse_dynamics(self, q, v, a, damping=None) -> np.ndarray:
+        """τ = M a + C(q, v) v + G + D v, shape (n,) [N m] (RNEA plus link damping; ``damping``
+        (n,) overrides D)."""
         v = self.check(v, "v")
-        return pin.rnea(self.model, self.data, self.config(q), v, self.check(a, "a")) + self.damping * v
+        D = self.damping if damping is None else damping
+        return pin.rnea(self.model, self.data, self.config(q), v, self.check(a, "a")) + D * v
 
-    def forward_dynamics(self, q, v, tau) -> np.ndarray:
+    def forward_dynamics(self, q, v, tau, damping=None) -> np.ndarray:
         """q̈ from M q̈ + C v + G + D v = τ (ABA, no explicit inverse), shape (n,) [rad/s²]."""
         v = self.check(v, "v")
-        return pin.aba(self.model, self.data, self.config(q), v, self.check(tau, "tau") - self.damping * v).copy()
+        D = self.damping if damping is None else damping
+        return pin.aba(self.model, self.data, self.config(q), v, self.check(tau, "tau") - D * v).copy()
 
     def kinetic_energy(self, q, v) -> float:
         """½ q̇ᵀ M(q) q̇ [J]."""
@@ -357,6 +365,45 @@ class RigidArm:
     def collision_model(self) -> pin.GeometryModel:
         """Collision geometry (built on first access)."""
         return self._geometry[1]
+
+    # ----------------------------------------------------------------- modified arms
+    def with_dynamic_parameters(self, pi, *, name: str | None = None) -> RigidArm:
+        """The same kinematics with other inertial parameters π (p,) (e.g. an estimated model).
+
+        Raises ConfigError if a body's parameters are not physically consistent (negative mass or
+        non-positive-semidefinite rotational inertia about its centre of mass).
+        """
+        pi = np.asarray(pi, dtype=float)
+        if pi.shape != self.pi.shape or not np.all(np.isfinite(pi)):
+            raise ConfigError(f"pi must be a finite vector of shape {self.pi.shape}, got shape {pi.shape}")
+        model = self.model.copy()
+        for j in range(1, model.njoints):
+            block = pi[10 * (j - 1): 10 * j]
+            if block[0] < 0:
+                raise ConfigError(f"body of joint {self.joint_names[j - 1]!r}: mass {block[0]} kg is negative")
+            inertia = pin.Inertia.FromDynamicParameters(block)
+            if block[0] > 0 and np.linalg.eigvalsh(inertia.inertia).min() < -1e-9 * max(abs(block).max(), 1.0):
+                raise ConfigError(f"body of joint {self.joint_names[j - 1]!r}: rotational inertia is not PSD")
+            model.inertias[j] = inertia
+        return self._derived(model, name)
+
+    def with_added_mass(self, frame: str, mass: float, com=(0.0, 0.0, 0.0), *, name: str | None = None) -> RigidArm:
+        """This arm with a point mass [kg] rigidly attached at ``com`` [m] expressed in ``frame``."""
+        if not np.isfinite(mass) or mass <= 0:
+            raise ConfigError(f"mass must be finite and > 0, got {mass}")
+        com = np.asarray(com, dtype=float)
+        if com.shape != (3,) or not np.all(np.isfinite(com)):
+            raise ConfigError(f"com must be 3 finite numbers, got {com!r}")
+        fid = self._frame_id(frame)
+        fr = self.model.frames[fid]
+        model = self.model.copy()
+        point = pin.Inertia(float(mass), com, np.zeros((3, 3)))
+        model.inertias[fr.parentJoint] = model.inertias[fr.parentJoint] + fr.placement.act(point)
+        return self._derived(model, name or f"{self.name}+{mass:g}kg@{frame}")
+
+    def _derived(self, model: pin.Model, name: str | None) -> RigidArm:
+        return RigidArm(model, name=name or self.name, ee_frame=self.ee_frame, damping=self.damping.copy(),
+                        geometry=self._geometry_factory, source=self.source)
 
     def copy(self) -> RigidArm:
         """An independent arm (own ``pin.Data``) sharing the model: safe to use from another thread."""

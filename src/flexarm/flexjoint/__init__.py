@@ -1,0 +1,33 @@
+"""The flexible-joint layer: Spong's reduced model (thesis ch. 2) on any :class:`~flexarm.RigidArm`.
+
+* :class:`FlexibleJointArm` — dynamics (2.2.5)-(2.2.6), the mixed form (3.2.1), the θ form
+  (5.2.4)-(5.2.5), linear-in-parameters forms (4.2.1), energy (P3);
+* :mod:`.modes` — linearisation, joint-mode frequencies, :func:`stiffness_for_frequency`;
+* :mod:`.thesis` — Tables 2.1, 2.2, 6.1;
+* :mod:`.uncertainty` — mismatched models (:func:`perturbed`, :class:`Bounds`);
+* :mod:`.disturbances` — T_d of 3.4.1 (Coulomb friction, torques), payload changes.
+"""
+
+from flexarm.flexjoint import thesis
+from flexarm.flexjoint.disturbances import CoulombFriction, TorqueDisturbance
+from flexarm.flexjoint.model import FlexibleJointArm, MixedForm, Payload
+from flexarm.flexjoint.modes import Modes, modes, stiffness_for_frequency
+from flexarm.flexjoint.parameterization import Parameterization, motor_regressor, stiffness_regressor
+from flexarm.flexjoint.uncertainty import Bounds, perturbed
+
+__all__ = [
+    "Bounds",
+    "CoulombFriction",
+    "FlexibleJointArm",
+    "MixedForm",
+    "Modes",
+    "Parameterization",
+    "Payload",
+    "TorqueDisturbance",
+    "modes",
+    "motor_regressor",
+    "perturbed",
+    "stiffness_for_frequency",
+    "stiffness_regressor",
+    "thesis",
+]
