@@ -1,0 +1,91 @@
+"""Classical baselines that measure only the motors: the motor-side PD of 5.7 and PD with gravity
+compensation (Tomei 1991)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from flexarm.control._common import Law, gain
+from flexarm.errors import ConfigError
+
+
+class MotorPD(Law):
+    """Local motor PD of section 5.7, item 1:  u_i = K_pi (q1d_i G_i - q_mi) + K_vi (q̇1d_i G_i - q̇_mi).
+
+    With q_m = G q2 this is u = G K_p (q1d - q2) + G K_v (q̇1d - q̇2). The thesis leaves the torque's
+    side ambiguous; flexarm reads u as the link-level torque of (2.2.6) (the same u every chapter
+    uses), so the link-level gains are G·K_p and G·K_v. (The other reading, u as motor-shaft torque,
+    multiplies by G once more: G² K_v = 2e4 N m s/rad on joint 1 of the SCARA, which a 2 ms sample
+    cannot carry since T·G²K_v/Jm ≈ 22 > 2: see tests/test_analysis.py.)
+
+    Parameters
+    ----------
+    model : FlexibleJointArm
+        Only its gear ratios are used.
+    kp, kv : float or (n,)
+        Motor-side gains K_p [N m/rad of motor angle], K_v [N m s/rad]; thesis: K_p = 100, K_v = 2.
+    """
+
+    measures = frozenset({"q2", "v2"})
+
+    def __init__(self, model, kp=100.0, kv=2.0):
+        if model.gear_ratio is None:
+            raise ConfigError("MotorPD needs the model's gear_ratio (q_m = G_r q2)")
+        self.kp_link = model.gear_ratio * gain(kp, model, "kp")
+        self.kv_link = model.gear_ratio * gain(kv, model, "kv", positive=False)
+
+    def __call__(self, t, y, ref):
+        return self.kp_link * (ref.q - y.q2) + self.kv_link * (ref.dq - y.v2)
+
+
+class PDGravity(Law):
+    """PD on the motor with gravity compensation at the desired link position (Tomei 1991):
+
+        q2d = q1d + Ks⁻¹ G(q1d),  q̇2d = q̇1d + Ks⁻¹ ∂G/∂q(q1d) q̇1d,
+        u   = K_p (q2d - q2) + K_v (q̇2d - q̇2) + G(q1d).
+
+    At rest on q1d the motor holds the link exactly against gravity (the spring is pre-wound by
+    Ks⁻¹G). Gains are link level [N m/rad, N m s/rad]. Only motor signals are measured.
+    """
+
+    measures = frozenset({"q2", "v2"})
+
+    def __init__(self, model, kp, kv):
+        self.model = model
+        self.kp = gain(kp, model, "kp")
+        self.kv = gain(kv, model, "kv", positive=False)
+
+    def __call__(self, t, y, ref):
+        arm, Ks = self.model.arm, self.model.stiffness
+        g = arm.G(ref.q)
+        dG = pin.computeGeneralizedGravityDerivatives(arm.model, arm.data, arm.config(ref.q))
+        q2d = ref.q + g / Ks
+        v2d = ref.dq + (dG @ ref.dq) / Ks
+        return self.kp * (q2d - y.q2) + self.kv * (v2d - y.v2) + g
+
+
+class RigidComputedTorque(Law):
+    """Computed torque for a *rigid* arm, ignoring joint flexibility (a common mistake to compare with):
+
+        u = (M(q) + Jm)(q̈1d - K_v (q̇ - q̇1d) - K_p (q - q1d)) + C(q, q̇) q̇ + G(q) + (D + Dm) q̇,
+
+    the model (2.2.7) of the rigid limit. ``feedback="motor"`` uses q = q2 (encoders on the motors,
+    the industrial case), ``"link"`` uses q = q1.
+    """
+
+    def __init__(self, model, kp, kv, feedback: str = "motor"):
+        if feedback not in ("motor", "link"):
+            raise ConfigError(f"feedback must be 'motor' or 'link', got {feedback!r}")
+        self.model, self.feedback = model, feedback
+        self.kp = gain(kp, model, "kp")
+        self.kv = gain(kv, model, "kv", positive=False)
+        self.measures = frozenset({"q2", "v2"} if feedback == "motor" else {"q1", "v1"})
+        self._Jm = np.diag(model.rotor_inertia)
+        self._Dsum = model.link_damping + model.motor_damping
+
+    def __call__(self, t, y, ref):
+        q, v = (y.q2, y.v2) if self.feedback == "motor" else (y.q1, y.v1)
+        arm = self.model.arm
+        a = ref.ddq - self.kv * (v - ref.dq) - self.kp * (q - ref.q)
+        return (arm.M(q) + self._Jm) @ a + arm.nle(q, v) + self._Dsum * v

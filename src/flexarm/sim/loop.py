@@ -1,0 +1,146 @@
+"""One period of the sampled-data closed loop, shared by the simulator and the stability check.
+
+Per sample k (t_k = k T):  sensors -> Measurement (only the declared signals) -> controller ->
+saturation -> observer update -> plant integrated over [t_k, t_k + T] with u held (zero-order hold).
+
+The plant is integrated by fixed-step RK4 with ``substeps`` steps per sample (sized from the fastest
+mode of the linearised plant unless given), or by an adaptive high-accuracy reference integrator
+(``method="reference"``: scipy DOP853, rtol 1e-10) for checking the fixed-step results.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from flexarm.errors import ConfigError
+from flexarm.signals import SIGNALS, Measurement
+
+#: RK4 step is chosen so that h·|λ|max <= RK4_STEP_FACTOR (RK4 is stable up to ~2.8; 0.5 keeps the
+#: per-step error of the fastest mode around 1e-4 relative).
+RK4_STEP_FACTOR = 0.5
+
+
+def fastest_mode(plant, reference, points: int = 16) -> float:
+    """max |λ| [1/s] of the linearised plant over ``points`` configurations of the reference."""
+    ts = np.linspace(0.0, reference.duration, points)
+    return max(plant.modes(reference(float(t)).q).fastest for t in ts)
+
+
+def rk4_steps(plant, q1, v1, q2, v2, u, t, h, m, disturbances):
+    """m classical RK4 steps of size h of (2.2.5)-(2.2.6) with u held; returns the new (q1, v1, q2, v2)."""
+    acc = plant.accelerations
+    for i in range(m):
+        ti = t + i * h
+        a1, b1 = acc(ti, q1, v1, q2, v2, u, disturbances)
+        k1 = (v1, a1, v2, b1)
+        a2, b2 = acc(ti + 0.5 * h, q1 + 0.5 * h * v1, v1 + 0.5 * h * a1, q2 + 0.5 * h * v2, v2 + 0.5 * h * b1, u,
+                     disturbances)
+        v1b, v2b = v1 + 0.5 * h * a1, v2 + 0.5 * h * b1
+        k2 = (v1b, a2, v2b, b2)
+        v1c, v2c = v1 + 0.5 * h * a2, v2 + 0.5 * h * b2
+        a3, b3 = acc(ti + 0.5 * h, q1 + 0.5 * h * v1b, v1c, q2 + 0.5 * h * v2b, v2c, u, disturbances)
+        k3 = (v1c, a3, v2c, b3)
+        v1d, v2d = v1 + h * a3, v2 + h * b3
+        a4, b4 = acc(ti + h, q1 + h * v1c, v1d, q2 + h * v2c, v2d, u, disturbances)
+        k4 = (v1d, a4, v2d, b4)
+        w = h / 6.0
+        q1 = q1 + w * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+        v1 = v1 + w * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        q2 = q2 + w * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+        v2 = v2 + w * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])
+    return q1, v1, q2, v2
+
+
+class ClosedLoop:
+    """The plant, the law, the sensors (and an optional observer) advanced one sample at a time."""
+
+    def __init__(self, plant, controller, reference, *, sample_time: float, sensors, disturbances=(),
+                 observer=None, substeps: int | None = None, method: str = "rk4", torque_limit=None):
+        n = plant.n
+        if not (isinstance(sample_time, (int, float)) and np.isfinite(sample_time) and sample_time > 0):
+            raise ConfigError(f"sample_time must be a finite number > 0 [s], got {sample_time!r}")
+        if getattr(reference, "n", n) != n:
+            raise ConfigError(f"the reference has {reference.n} joints, the plant {n}")
+        for who, obj in (("controller", controller), ("observer", observer)):
+            if obj is None:
+                continue
+            measures = getattr(obj, "measures", None)
+            if measures is None or not set(measures) <= SIGNALS:
+                raise ConfigError(f"{who} {type(obj).__name__} must declare `measures` ⊆ {sorted(SIGNALS)}, "
+                                  f"got {measures!r}")
+        max_T = getattr(controller, "max_sample_time", None)
+        if max_T is not None and sample_time > max_T * (1 + 1e-12):
+            raise ConfigError(f"{type(controller).__name__} declares it cannot run slower than "
+                              f"max_sample_time = {max_T} s; sample_time = {sample_time} s")
+        if method not in ("rk4", "reference"):
+            raise ConfigError(f"method must be 'rk4' or 'reference', got {method!r}")
+        if substeps is not None and (int(substeps) != substeps or substeps < 1):
+            raise ConfigError(f"substeps must be a positive integer, got {substeps!r}")
+        self.plant, self.controller, self.reference, self.observer = plant, controller, reference, observer
+        self.T, self.n, self.method = float(sample_time), n, method
+        self.disturbances = tuple(disturbances)
+        self.sensors = sensors
+        self.chain = sensors.start(plant, self.T)
+        self.fastest = fastest_mode(plant, reference)
+        self.substeps = int(substeps) if substeps else max(1, int(np.ceil(self.T * self.fastest / RK4_STEP_FACTOR)))
+        self.limit = None
+        if torque_limit is not None:
+            lim = np.broadcast_to(np.asarray(torque_limit, dtype=float), (n,)).copy()
+            if not np.all(np.isfinite(lim)) or np.any(lim <= 0):
+                raise ConfigError(f"torque_limit must be finite and > 0 per joint, got {torque_limit!r}")
+            self.limit = lim
+        self.ctl_name = type(controller).__name__
+        self.measures = frozenset(controller.measures)
+        self.obs_measures = frozenset(observer.measures) if observer is not None else frozenset()
+
+    def measurement(self, t: float, y: dict, measures, source: str) -> Measurement:
+        return Measurement(t, {s: y[s] for s in measures}, source=source)
+
+    def control(self, k: int, x: np.ndarray, r=None, *, first: bool):
+        """Sensors, law, saturation and observer at sample k (reference sample ``r``, evaluated here if
+        None); returns (u, y, r, estimate)."""
+        n, t = self.n, k * self.T
+        q1, v1, q2, v2 = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
+        r = self.reference(t) if r is None else r
+        y = self.chain.measure(q1, v1, q2, v2)
+        meas = self.measurement(t, y, self.measures, self.ctl_name)
+        if first:
+            self.controller.reset(t, meas, r)
+        u = np.asarray(self.controller(t, meas, r), dtype=float)
+        if u.shape != (n,):
+            raise ConfigError(f"{self.ctl_name} returned u of shape {u.shape}, expected ({n},)")
+        if self.limit is not None:
+            u = np.clip(u, -self.limit, self.limit)
+        est = None
+        if self.observer is not None:
+            est = self.observer.update(t, self.measurement(t, y, self.obs_measures, type(self.observer).__name__), u)
+        return u, y, r, est
+
+    def advance(self, k: int, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The plant state at t_{k+1} from x at t_k with u held."""
+        n, t, T = self.n, k * self.T, self.T
+        if self.method == "reference":
+            sol = solve_ivp(lambda tt, z: self.plant.dynamics(z, u, tt, self.disturbances), (t, t + T), x,
+                            method="DOP853", rtol=1e-10, atol=1e-12)
+            return sol.y[:, -1]
+        h = T / self.substeps
+        q1, v1, q2, v2 = rk4_steps(self.plant, x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:], u, t, h,
+                                   self.substeps, self.disturbances)
+        return np.concatenate([q1, v1, q2, v2])
+
+    # --- memory of the loop, as one vector (for the sampled-data stability check)
+    def memory(self) -> list:
+        return [obj for obj in (self.chain, self.controller, self.observer) if obj is not None]
+
+    def get_state(self) -> np.ndarray:
+        parts = [np.asarray(obj.state(), dtype=float).ravel() for obj in self.memory() if hasattr(obj, "state")]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def set_state(self, z: np.ndarray) -> None:
+        i = 0
+        for obj in self.memory():
+            if hasattr(obj, "state"):
+                size = np.asarray(obj.state()).size
+                obj.set_state(z[i:i + size])
+                i += size
