@@ -56,7 +56,7 @@ def sampled_stability(plant, controller, reference, *, sample_time: float, t: fl
     loop = ClosedLoop(plant, controller, reference, sample_time=sample_time, sensors=sensors,
                       disturbances=disturbances, observer=observer, substeps=substeps)
     n, T = plant.n, loop.T
-    k_star = max(1, int(round(t / T)))  # at least one sample first, so the memories are initialised
+    k_star = max(1, round(t / T))  # at least one sample first, so the memories are initialised
     if k_star * T > reference.duration + 1e-9:
         raise ConfigError(f"t = {t} s lies beyond the reference ({reference.duration} s)")
     r0 = reference(0.0)
