@@ -1,8 +1,11 @@
-"""Pieces every control law shares: the small base class, gain normalisation."""
+"""Pieces every control law shares: the small base class, gain normalisation, the desired motor
+trajectory synthesis (q2d from a link torque demand) with its derivatives, analytic (along the
+model-predicted link motion) or digital (backward differences)."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -36,3 +39,79 @@ class Law:
     def internals(self) -> Mapping[str, np.ndarray]:
         """Signals to log each sample (estimates, Lyapunov function values, ...)."""
         return {}
+
+
+# ----------------------------------------------------------------------------- desired motor trajectory
+@dataclass(frozen=True)
+class MotorTrajectory:
+    """Desired equivalent motor position q2d and its first two derivatives, each (n,)."""
+
+    q: np.ndarray
+    dq: np.ndarray
+    ddq: np.ndarray
+
+
+def desired_motor_trajectory(ref: ReferenceSample, tau, dtau, ddtau, Ks, dKs=0.0, ddKs=0.0) -> MotorTrajectory:
+    """q2d = q1d + K̂s⁻¹ τ and its derivatives by the quotient rule (time-varying K̂s allowed).
+
+    τ is the torque the springs must deliver to the links beyond Ks q1d: (3.3.9) τ = Ỹ_d1 P̃ + K_D1 s1,
+    (4.3.13) τ = Y_d1 (P̄1 + U_p1) + K_D1 s1, (5.3.1)/(5.4.8) θd - Ks q1d = Y_d P - K_2 s_q
+    (θd = Ks q2d), (6.4.3) likewise. With w = τ / K̂s:
+        ẇ = (τ̇ - w K̂̇s) / K̂s,   ẅ = (τ̈ - 2 ẇ K̂̇s - w K̂̈s) / K̂s.
+    """
+    w = tau / Ks
+    dw = (dtau - w * dKs) / Ks
+    ddw = (ddtau - 2.0 * dw * dKs - w * ddKs) / Ks
+    return MotorTrajectory(ref.q + w, ref.dq + dw, ref.ddq + ddw)
+
+
+def link_jet(model, q1, v1, q2, v2, h: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
+    """Model-predicted link acceleration q̈1 and jerk q⃛1 from (2.2.5), given q1, q̇1, q2, q̇2.
+
+    q̈1 = ABA(q1, q̇1, Ks (q2 - q1)) with the model's D; q⃛1 = ∂q̈1/∂q1 q̇1 + ∂q̈1/∂q̇1 q̈1 + ∂q̈1/∂q2 q̇2,
+    the directional derivative taken by a central difference of step h [s] along (q̇1, q̈1, q̇2).
+    """
+    arm, Ks, D = model.arm, model.stiffness, model.link_damping
+
+    def acc(a, b, c):
+        return arm.forward_dynamics(a, b, Ks * (c - a), damping=D)
+
+    a1 = acc(q1, v1, q2)
+    j1 = (acc(q1 + h * v1, v1 + h * a1, q2 + h * v2) - acc(q1 - h * v1, v1 - h * a1, q2 - h * v2)) / (2 * h)
+    return a1, j1
+
+
+def derivatives_along(fn, q1, v1, a1, j1, h: float = 1e-4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(f, ḟ, f̈) of ``f = fn(τ, q1(τ), q̇1(τ))`` at τ = 0, along the predicted link motion.
+
+    q1(τ) = q1 + τ q̇1 + τ²/2 q̈1 + τ³/6 q⃛1 and q̇1(τ) = q̇1 + τ q̈1 + τ²/2 q⃛1 (the chain rule with the
+    model-predicted acceleration and jerk, A3.2); ``fn`` receives the time offset τ [s] so that it can
+    advance the reference (and estimates) too. Central differences of step h: the truncation of the
+    predicted path is odd in τ and cancels, so both derivatives are O(h²) accurate.
+    """
+    def at(tau):
+        return fn(tau, q1 + tau * v1 + tau**2 / 2 * a1 + tau**3 / 6 * j1, v1 + tau * a1 + tau**2 / 2 * j1)
+
+    f0, fp, fm = at(0.0), at(h), at(-h)
+    return f0, (fp - fm) / (2 * h), (fp - 2 * f0 + fm) / h**2
+
+
+class BackwardDifference:
+    """Digital differentiation at the sample rate, ẋ(k) ≈ (x(k) - x(k-1)) / T (what the thesis did
+    for q̇2d and q̈2d, section 3.5). Zero at the first sample. Exposes ``state()``/``set_state()`` for
+    the sampled-data stability check."""
+
+    def __init__(self, sample_time: float, n: int):
+        self.T, self.n = float(sample_time), n
+        self.prev: np.ndarray | None = None
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        d = np.zeros(self.n) if self.prev is None else (x - self.prev) / self.T
+        self.prev = np.array(x, dtype=float)
+        return d
+
+    def state(self) -> np.ndarray:
+        return np.zeros(self.n) if self.prev is None else self.prev
+
+    def set_state(self, z) -> None:
+        self.prev = np.array(z, dtype=float)
