@@ -115,6 +115,42 @@ def cmd_run(args) -> int:
     return 0 if all(m["status"] == "ok" for _, m in rows) else 1
 
 
+def cmd_sweep(args) -> int:
+    import matplotlib.pyplot as plt
+
+    from flexarm.scenarios.studies import LAWS, square_mismatch
+    from flexarm.sweep import save_table, sweep, uniform_samples
+    from flexarm.viz import sweep_figure
+
+    laws = args.law.split(",")
+    unknown = [law for law in laws if law not in LAWS]
+    if unknown:
+        raise SystemExit(f"unknown law(s) {unknown}; sweepable laws: {', '.join(LAWS)}")
+    samples = []
+    for law in laws:
+        extra = {"law": law, "spread": args.spread, **({"duration": args.duration} if args.duration else {})}
+        samples += uniform_samples(args.samples, {}, seed=args.seed, **extra)
+    table = sweep(square_mismatch, samples, n_workers=args.workers, progress=not args.json)
+    out = Path(args.out)
+    save_table(table, out / "table.csv")
+    fig = sweep_figure(table, metric="max_cartesian_error_m")
+    fig.savefig(out / "sweep.png", dpi=110)
+    plt.close(fig)
+    summary = {}
+    for law in laws:
+        sub = table[table["p.law"] == law]
+        ok = sub[sub["status"] == "ok"]
+        cart = ok["max_cartesian_error_m"] if len(ok) else []
+        summary[law] = {"runs": len(sub), "ok": len(ok), "success_rate": len(ok) / max(len(sub), 1),
+                        "median_max_cartesian_error_m": float(np.median(cart)) if len(ok) else None,
+                        "p95_max_cartesian_error_m": float(np.percentile(cart, 95)) if len(ok) else None}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(json.dumps(summary, indent=2))
+    if not args.json:
+        print(f"table, summary and plot written to {out}/")
+    return 0
+
+
 def cmd_scenarios(args) -> int:
     from flexarm import scenarios
 
@@ -160,6 +196,16 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     r.add_argument("--no-html", action="store_true", help="skip the Meshcat HTML")
     r.set_defaults(func=cmd_run)
+    w = sub.add_parser("sweep", help="Monte Carlo over mismatched models on the SCARA square (Dask)")
+    w.add_argument("--law", default="pd,computed_torque", help="comma-separated laws to compare")
+    w.add_argument("--samples", type=int, default=200, help="models drawn per law")
+    w.add_argument("--spread", type=float, default=0.5, help="relative spread of every model parameter (0.5 = ±50%%)")
+    w.add_argument("--seed", type=int, default=1)
+    w.add_argument("--workers", type=int, default=None, help="local worker processes (default: cores)")
+    w.add_argument("--duration", type=float, help="simulated time per run [s]")
+    w.add_argument("--out", default="runs/sweep")
+    w.add_argument("--json", action="store_true")
+    w.set_defaults(func=cmd_sweep)
     for name, fn, text in (("scenarios", cmd_scenarios, "list the scenarios"),
                            ("robots", cmd_robots, "list the named robots with their DOF"),
                            ("controllers", cmd_controllers, "list the control laws")):

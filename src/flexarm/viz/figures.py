@@ -42,3 +42,22 @@ def result_figure(res):
     fig.suptitle(f"{res.meta.get('controller', '')} on {res.meta.get('plant', '')} "
                  f"(T = {1e3 * res.meta.get('sample_time', 0):.3g} ms, status {res.status})")
     return fig
+
+
+def sweep_figure(table, metric: str = "max_cartesian_error_m", by: str = "p.law"):
+    """Success rate and the distribution of ``metric`` per group (e.g. per law) of a sweep table."""
+    groups = sorted(table[by].unique()) if by in table else [None]
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 3.6), constrained_layout=True)
+    rates, labels = [], []
+    for g in groups:
+        sub = table if g is None else table[table[by] == g]
+        ok = sub[sub["status"] == "ok"]
+        rates.append(100.0 * len(ok) / max(len(sub), 1))
+        labels.append(str(g))
+        if len(ok) and metric in ok:
+            ax1.hist(ok[metric].astype(float), bins=30, alpha=0.6, label=f"{g} (n={len(ok)})")
+    ax0.bar(labels, rates, color="tab:blue")
+    ax0.set(title="success rate (status ok)", ylabel="%", ylim=(0, 105))
+    ax1.set(title=f"distribution of {metric} over successful runs", xlabel=metric, ylabel="runs")
+    ax1.legend(fontsize=7)
+    return fig
