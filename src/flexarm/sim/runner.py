@@ -56,6 +56,9 @@ def simulate(plant, controller, reference, *, duration: float | None = None, sam
         partial Result with ``meta["status"] == "diverged"``.
     progress : bool
         Show a progress bar (tqdm) on long runs.
+
+    A run interrupted by Ctrl-C (KeyboardInterrupt) returns what it computed so far, with
+    ``meta["status"] == "interrupted"``.
     """
     if on_divergence not in ("raise", "return"):
         raise ConfigError(f"on_divergence must be 'raise' or 'return', got {on_divergence!r}")
@@ -85,37 +88,41 @@ def simulate(plant, controller, reference, *, duration: float | None = None, sam
     status, failure, wall = "ok", None, time.perf_counter()
     k_done = 0
     _tabulate_reference(reference, t, R, ee_ref)
-    for k in range(N):
-        X[k] = x
-        r = ReferenceSample(t[k], R["q"][k], R["dq"][k], R["ddq"][k], R["d3q"][k], R["d4q"][k],
-                            None if ee_ref is None else ee_ref[k])
-        u, y, r, est = loop.control(k, x, r, first=(k == 0))
-        for s in Y:
-            Y[s][k] = y[s]
-        for name, val in _log_items(controller, est):
-            internals.setdefault(name, []).append(np.array(val, dtype=float))
-        U[k] = u
-        k_done = k + 1
-        bad = _divergence(u, 1e300)
-        if bad is not None:
-            status, failure = "diverged", (t[k], "u", bad, f"{loop.ctl_name} returned a non-finite torque")
-            break
-        if k == N - 1:
-            break
-        x_next = loop.advance(k, x, u)
-        bad = _divergence(x_next, runaway)
-        if bad is not None:
-            status, failure = "diverged", (t[k + 1], *_which(bad, n), "the plant state became non-finite or ran away")
-            break
-        x = x_next
-        if bar is not None:
-            bar.update(1)
+    try:
+        for k in range(N):
+            X[k] = x
+            r = ReferenceSample(t[k], R["q"][k], R["dq"][k], R["ddq"][k], R["d3q"][k], R["d4q"][k],
+                                None if ee_ref is None else ee_ref[k])
+            u, y, r, est = loop.control(k, x, r, first=(k == 0))
+            for s in Y:
+                Y[s][k] = y[s]
+            for name, val in _log_items(controller, est):
+                internals.setdefault(name, []).append(np.array(val, dtype=float))
+            U[k] = u
+            k_done = k + 1
+            bad = _divergence(u, 1e300)
+            if bad is not None:
+                status, failure = "diverged", (t[k], "u", bad, f"{loop.ctl_name} returned a non-finite torque")
+                break
+            if k == N - 1:
+                break
+            x_next = loop.advance(k, x, u)
+            bad = _divergence(x_next, runaway)
+            if bad is not None:
+                why = "the plant state became non-finite or ran away"
+                status, failure = "diverged", (t[k + 1], *_which(bad, n), why)
+                break
+            x = x_next
+            if bar is not None:
+                bar.update(1)
+    except KeyboardInterrupt:  # Ctrl-C: keep what finished
+        status = "interrupted"
     if bar is not None:
         bar.close()
     wall = time.perf_counter() - wall
     result = _result(plant, controller, loop, t[:k_done], X[:k_done], U[:k_done],
                      {key: v[:k_done] for key, v in R.items()}, {s: v[:k_done] for s, v in Y.items()},
-                     {name: np.stack(vals) for name, vals in internals.items()},
+                     {name: np.stack(vals[:k_done]) for name, vals in internals.items()},
                      None if ee_ref is None else ee_ref[:k_done], status, wall)
     if failure is not None:
         t_fail, part, joint, why = failure
