@@ -38,7 +38,10 @@ def per_joint(value, n: int, name: str, joint_names, *, positive: bool, allow_no
         if allow_none:
             return None
         raise ConfigError(f"{name} is required")
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be a number, a (n,) vector or a diagonal matrix, got {value!r}") from None
     if arr.ndim == 2 and arr.shape == (n, n):
         if np.any(arr - np.diag(np.diag(arr))):
             raise ConfigError(f"{name} must be diagonal when given as a matrix")

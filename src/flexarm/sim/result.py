@@ -12,6 +12,8 @@ import io
 import json
 import os
 import tempfile
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -141,8 +143,8 @@ class Result:
         try:
             with np.load(path, allow_pickle=False) as f:
                 data = {k: f[k] for k in f.files}
-        except (OSError, ValueError) as exc:
-            raise ConfigError(f"{path}: not a readable flexarm Result file ({exc})") from None
+        except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as exc:
+            raise ConfigError(f"{path}: not a readable flexarm Result file, or corrupted ({exc})") from None
         if "__header__" not in data:
             raise ConfigError(f"{path}: not a flexarm Result file (no header)")
         header = json.loads(data.pop("__header__").tobytes().decode())

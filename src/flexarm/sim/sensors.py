@@ -28,6 +28,13 @@ from flexarm.errors import ConfigError
 from flexarm.signals import SIGNALS
 
 
+def _numbers(value, name: str) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name} must be a number or a vector of numbers, got {value!r}") from None
+
+
 @dataclass(frozen=True)
 class LowPass:
     """Butterworth low-pass of ``order`` with cut-off ``cutoff`` as a fraction of Nyquist (5.7: 3, 0.3)."""
@@ -84,11 +91,11 @@ class Sensors:
                 if key not in SIGNALS:
                     raise ConfigError(f"{label} names unknown signal {key!r}; signals: {sorted(SIGNALS)}")
         for key, std in self.noise.items():
-            std = np.asarray(std, dtype=float)
+            std = _numbers(std, f"noise[{key!r}]")
             if not np.all(np.isfinite(std)) or np.any(std < 0):
                 raise ConfigError(f"noise[{key!r}] must be finite and >= 0, got {std}")
         for key, b in self.bias.items():
-            if not np.all(np.isfinite(np.asarray(b, dtype=float))):
+            if not np.all(np.isfinite(_numbers(b, f"bias[{key!r}]"))):
                 raise ConfigError(f"bias[{key!r}] must be finite, got {b}")
         for label, counts in (("motor_encoder_counts", self.motor_encoder_counts),
                               ("link_encoder_counts", self.link_encoder_counts)):

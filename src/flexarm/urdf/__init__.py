@@ -12,8 +12,11 @@ use of ``arm.visual_model``.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import sys
+import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -41,6 +44,24 @@ def _yourdfpy_validate(root: etree._Element, where: str) -> None:
     urdf.validate(validation_fn=lambda errs: errors.extend(errs) or not errs)
     if errors:
         raise URDFError(f"{where}: invalid URDF: " + "; ".join(str(e) for e in errors[:5]))
+
+
+@contextlib.contextmanager
+def _native_stderr():
+    """Capture what native code (urdfdom) prints on file descriptor 2, so that it ends up in our error
+    message instead of on the user's terminal. Yields a list that holds the text afterwards."""
+    said: list[str] = []
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield said
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            tmp.seek(0)
+            said.append(tmp.read().decode(errors="replace"))
 
 
 def _rename_joints_clashing_with_links(root: etree._Element) -> dict[str, str]:
@@ -126,10 +147,15 @@ def load(source, *, package_dirs: Sequence[str | os.PathLike] | None = None,
     for ref in meshes:  # hand Pinocchio absolute, already-checked paths
         ref.element.set("filename", str(ref.path))
     xml_text = etree.tostring(root, encoding="unicode")
-    try:
-        full = pin.buildModelFromXML(xml_text)
-    except (RuntimeError, ValueError) as exc:
-        raise URDFError(f"{where}: Pinocchio cannot build the model: {exc}") from None
+    with _native_stderr() as said:
+        try:
+            full = pin.buildModelFromXML(xml_text)
+        except (RuntimeError, ValueError) as exc:
+            full, failure = None, exc
+    if full is None:
+        detail = " ".join(line.strip() for line in said[0].splitlines() if line.startswith("Error:"))
+        raise URDFError(f"{where}: Pinocchio/urdfdom cannot build the model: {failure}"
+                        + (f" ({detail})" if detail else ""))
 
     if locked_joints is None:
         locked_joints = entry.locked_joints if entry else ()
@@ -139,6 +165,7 @@ def load(source, *, package_dirs: Sequence[str | os.PathLike] | None = None,
         raise ConfigError(f"locked_joints names unknown joints {unknown}; joints: {list(full.names[1:])}")
     q_ref = pin.neutral(full)
     for jname, value in (locked_positions or {}).items():
+        jname = renamed.get(jname, jname)  # the user names the joint as the URDF does
         if jname not in locked_joints:
             raise ConfigError(f"locked_positions names {jname!r}, which is not in locked_joints {list(locked_joints)}")
         jid = full.getJointId(jname)

@@ -27,13 +27,14 @@ from flexarm.errors import URDFError
 
 MAX_URDF_BYTES = 20 * 1024 * 1024
 MAX_LINKS = 1000
+# element -> {attribute: how many numbers it holds}
 _FLOAT_ATTRS = {
-    "origin": ("xyz", "rpy"),
-    "axis": ("xyz",),
-    "mass": ("value",),
-    "inertia": ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"),
-    "dynamics": ("damping", "friction"),
-    "limit": ("lower", "upper", "effort", "velocity"),
+    "origin": {"xyz": 3, "rpy": 3},
+    "axis": {"xyz": 3},
+    "mass": {"value": 1},
+    "inertia": dict.fromkeys(("ixx", "ixy", "ixz", "iyy", "iyz", "izz"), 1),
+    "dynamics": {"damping": 1, "friction": 1},
+    "limit": dict.fromkeys(("lower", "upper", "effort", "velocity"), 1),
 }
 
 
@@ -41,12 +42,13 @@ def parse_xml(data: bytes, where: str) -> etree._Element:
     """Parse URDF bytes with a parser that resolves no entities and loads nothing from outside."""
     if len(data) > MAX_URDF_BYTES:
         raise URDFError(f"{where}: {len(data)} bytes of XML exceeds the limit of {MAX_URDF_BYTES} bytes")
-    upper = data.upper()
+    refused = (
+        f"{where}: the XML declares a DOCTYPE or entities; URDF needs neither and flexarm refuses "
+        "them (entity expansion / external entity attacks)"
+    )
+    upper = data.replace(b"\x00", b"").upper()  # dropping NULs makes UTF-16/UTF-32 markup visible too
     if b"<!DOCTYPE" in upper or b"<!ENTITY" in upper:
-        raise URDFError(
-            f"{where}: the XML declares a DOCTYPE or entities; URDF needs neither and flexarm refuses "
-            "them (entity expansion / external entity attacks)"
-        )
+        raise URDFError(refused)
     parser = etree.XMLParser(
         resolve_entities=False, no_network=True, load_dtd=False, dtd_validation=False,
         huge_tree=False, remove_comments=True, remove_pis=True,
@@ -56,6 +58,8 @@ def parse_xml(data: bytes, where: str) -> etree._Element:
     except etree.XMLSyntaxError as exc:
         line, col = exc.position if exc.position else (exc.lineno, 0)
         raise URDFError(f"{where}: malformed XML at line {line}, column {col}: {exc.msg}") from None
+    if root.getroottree().docinfo.internalDTD is not None:  # any other encoding that hid one
+        raise URDFError(refused)
     if root.tag != "robot":
         raise URDFError(f"{where}: the root element is <{root.tag}>, expected <robot>")
     if not root.get("name"):
@@ -63,7 +67,7 @@ def parse_xml(data: bytes, where: str) -> etree._Element:
     return root
 
 
-def _floats(elem: etree._Element, attr: str, where: str) -> np.ndarray | None:
+def _floats(elem: etree._Element, attr: str, where: str, count: int | None = None) -> np.ndarray | None:
     text = elem.get(attr)
     if text is None:
         return None
@@ -71,6 +75,8 @@ def _floats(elem: etree._Element, attr: str, where: str) -> np.ndarray | None:
         vals = np.array([float(t) for t in text.split()], dtype=float)
     except ValueError:
         raise URDFError(f"{where}: <{elem.tag} {attr}={text!r}> is not a list of numbers") from None
+    if count is not None and vals.size != count:
+        raise URDFError(f"{where}: <{elem.tag} {attr}={text!r}> must hold {count} number(s), found {vals.size}")
     if not np.all(np.isfinite(vals)):
         raise URDFError(f"{where}: <{elem.tag} {attr}={text!r}> is not finite")
     return vals
@@ -84,10 +90,8 @@ def check_numbers(root: etree._Element, where: str) -> None:
             while owner is not None and owner.tag not in ("link", "joint"):
                 owner = owner.getparent()
             label = f"{where}: {owner.tag} {owner.get('name')!r}" if owner is not None else where
-            for attr in attrs:
-                if tag == "limit" and attr in ("lower", "upper") and elem.get(attr) in ("-inf", "inf"):
-                    continue
-                _floats(elem, attr, label)
+            for attr, count in attrs.items():
+                _floats(elem, attr, label, count)
 
 
 def check_tree(root: etree._Element, where: str) -> None:
