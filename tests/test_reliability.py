@@ -51,7 +51,7 @@ def timed_refusal(source, match: str, limit_s: float = 2.0, **kw):
 
 # ----------------------------------------------------------------------------- untrusted URDF input
 def test_billion_laughs_refused_fast():
-    lol = ['<!ENTITY lol0 "lol">'] + [f'<!ENTITY lol{i} "{"&lol%d;" % (i - 1) * 10}">' for i in range(1, 10)]
+    lol = ['<!ENTITY lol0 "lol">'] + [f'<!ENTITY lol{i} "{f"&lol{i - 1};" * 10}">' for i in range(1, 10)]
     xml = f'<?xml version="1.0"?><!DOCTYPE robot [{"".join(lol)}]><robot name="&lol9;"><link name="a"/></robot>'
     timed_refusal(xml, "DOCTYPE or entities")
 
@@ -240,7 +240,7 @@ def test_saved_result_is_atomic_and_checked(tmp_path):
     raw[len(raw) // 2] ^= 0xFF
     bad = tmp_path / "corrupt.npz"
     bad.write_bytes(bytes(raw))
-    with pytest.raises(ConfigError, match="integrity|not a readable|corrupt"):
+    with pytest.raises(ConfigError, match=r"integrity|not a readable|corrupt"):
         Result.load(bad)
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
     with pytest.raises(ConfigError, match="not a readable"):
