@@ -18,6 +18,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import pinocchio as pin
 
 from flexarm.dynamics import RigidArm
 from flexarm.errors import ConfigError
@@ -201,6 +202,33 @@ class FlexibleJointArm:
         q1, v1, q2, v2 = self.split(x)
         a1, a2 = self.accelerations(t, q1, v1, q2, v2, np.asarray(u, dtype=float), disturbances)
         return np.concatenate([v1, a1, v2, a2])
+
+    def vector_field(self, disturbances=()):
+        """``f(t, x, u) -> ẋ`` for the integrator's hot loop (inputs trusted: float64, right shapes).
+
+        Without disturbances, payload or continuous joints this is a lean path straight to Pinocchio's
+        ABA (about 6 small array operations around one ABA call); otherwise it falls back to
+        :meth:`dynamics`. Both give identical results (tested)."""
+        arm = self.arm
+        if disturbances or self.payload is not None or arm.model.nq != arm.n:
+            return lambda t, x, u: self.dynamics(x, u, t, disturbances)
+        model, data, n = arm.model, arm.model.createData(), self.n
+        Ks, D, Dm, inv_Jm = self.stiffness, self.link_damping, self.motor_damping, 1.0 / self.rotor_inertia
+        aba = pin.aba
+        out = np.empty(4 * n)
+        s1, s2, s3 = slice(0, n), slice(n, 2 * n), slice(2 * n, 3 * n)
+        s4 = slice(3 * n, 4 * n)
+
+        def f(t, x, u):
+            q1, v1, q2, v2 = x[s1], x[s2], x[s3], x[s4]
+            spring = Ks * (q2 - q1)  # Ks (q2 - q1): spring torque on the link (2.2.5)
+            out[s2] = aba(model, data, q1, v1, spring - D * v1)
+            out[s4] = (u - Dm * v2 - spring) * inv_Jm  # (2.2.6)
+            out[s1] = v1
+            out[s3] = v2
+            return out.copy()
+
+        return f
 
     def link_position_from_motor(self, q2, v2, a2, u) -> np.ndarray:
         """q1 computed from motor quantities by (2.2.6)/(5.2.5): q1 = q2 + Ks⁻¹(Jm q̈2 + Dm q̇2 - u)."""

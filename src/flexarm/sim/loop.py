@@ -27,29 +27,16 @@ def fastest_mode(plant, reference, points: int = 16) -> float:
     return max(plant.modes(reference(float(t)).q).fastest for t in ts)
 
 
-def rk4_steps(plant, q1, v1, q2, v2, u, t, h, m, disturbances):
-    """m classical RK4 steps of size h of (2.2.5)-(2.2.6) with u held; returns the new (q1, v1, q2, v2)."""
-    acc = plant.accelerations
+def rk4(f, t: float, x: np.ndarray, u: np.ndarray, h: float, m: int) -> np.ndarray:
+    """m classical RK4 steps of size h of ẋ = f(t, x, u) with u held (zero-order hold)."""
     for i in range(m):
         ti = t + i * h
-        a1, b1 = acc(ti, q1, v1, q2, v2, u, disturbances)
-        k1 = (v1, a1, v2, b1)
-        a2, b2 = acc(ti + 0.5 * h, q1 + 0.5 * h * v1, v1 + 0.5 * h * a1, q2 + 0.5 * h * v2, v2 + 0.5 * h * b1, u,
-                     disturbances)
-        v1b, v2b = v1 + 0.5 * h * a1, v2 + 0.5 * h * b1
-        k2 = (v1b, a2, v2b, b2)
-        v1c, v2c = v1 + 0.5 * h * a2, v2 + 0.5 * h * b2
-        a3, b3 = acc(ti + 0.5 * h, q1 + 0.5 * h * v1b, v1c, q2 + 0.5 * h * v2b, v2c, u, disturbances)
-        k3 = (v1c, a3, v2c, b3)
-        v1d, v2d = v1 + h * a3, v2 + h * b3
-        a4, b4 = acc(ti + h, q1 + h * v1c, v1d, q2 + h * v2c, v2d, u, disturbances)
-        k4 = (v1d, a4, v2d, b4)
-        w = h / 6.0
-        q1 = q1 + w * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
-        v1 = v1 + w * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
-        q2 = q2 + w * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
-        v2 = v2 + w * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])
-    return q1, v1, q2, v2
+        k1 = f(ti, x, u)
+        k2 = f(ti + 0.5 * h, x + (0.5 * h) * k1, u)
+        k3 = f(ti + 0.5 * h, x + (0.5 * h) * k2, u)
+        k4 = f(ti + h, x + h * k3, u)
+        x = x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+    return x
 
 
 class ClosedLoop:
@@ -80,6 +67,7 @@ class ClosedLoop:
         self.plant, self.controller, self.reference, self.observer = plant, controller, reference, observer
         self.T, self.n, self.method = float(sample_time), n, method
         self.disturbances = tuple(disturbances)
+        self.f = plant.vector_field(self.disturbances)
         self.sensors = sensors
         self.chain = sensors.start(plant, self.T)
         self.fastest = fastest_mode(plant, reference)
@@ -119,15 +107,12 @@ class ClosedLoop:
 
     def advance(self, k: int, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The plant state at t_{k+1} from x at t_k with u held."""
-        n, t, T = self.n, k * self.T, self.T
+        t, T = k * self.T, self.T
         if self.method == "reference":
             sol = solve_ivp(lambda tt, z: self.plant.dynamics(z, u, tt, self.disturbances), (t, t + T), x,
                             method="DOP853", rtol=1e-10, atol=1e-12)
             return sol.y[:, -1]
-        h = T / self.substeps
-        q1, v1, q2, v2 = rk4_steps(self.plant, x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:], u, t, h,
-                                   self.substeps, self.disturbances)
-        return np.concatenate([q1, v1, q2, v2])
+        return rk4(self.f, t, x, u, T / self.substeps, self.substeps)
 
     # --- memory of the loop, as one vector (for the sampled-data stability check)
     def memory(self) -> list:
