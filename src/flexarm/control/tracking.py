@@ -1,0 +1,525 @@
+"""Nonlinear tracking control of flexible-joint arms through a "desired fictional motor position" (thesis ch. 5).
+
+Notation (5.2.1)-(5.2.3), chapter 5's sign convention (kept here; chapters 3-4 use the opposite one):
+
+    θ = Ks q2,   e_q = q1 - q1d,   q̇r = q̇1d - K1 e_q,   s_q = q̇1 - q̇r,
+    e_θ = θ - θd,   q̇rθ = θ̇d - K1 e_θ,   s_θ = θ̇ - q̇rθ,   e_kθ = Ks⁻¹ e_θ = q2 - Ks⁻¹θd,
+    Y_d P = M(q1) q̈r + C(q1, q̇1) q̇r + G(q1) + D q̇r                                           (5.2.3)
+
+with P = P1 = [π_b; D] the link parameters (``model.link_regressor(..., drop_zero=True)``: for the SCARA
+π_b = (ZZ1R, MX2, ZZ2) = (P1, P3/l1, P2) of 5.7).
+
+=============================  ==================================  ===============  ================
+law                            equations                           measures         observer
+=============================  ==================================  ===============  ================
+``FullStateTracking``          θd (5.3.1), u (5.3.5), V (5.3.7)    q1, v1, q2, v2   none
+``ObserverTracking``           θd (5.4.8), u (5.4.14), V (5.4.18)  q2, v2, a2       SlidingObserver
+``AdaptiveObserverTracking``   θd (5.5.9), P̂ (5.5.10), u (5.4.14)  q2, v2, a2       RobustSliding…
+=============================  ==================================  ===============  ================
+
+Departures from the print (each re-derived; see THESIS_NOTES.md):
+
+* (5.4.8): s'_q = (q̇1d - x̂2) + K1(q1d - q̂1) as printed is -ŝ_q and gives positive feedback; the form
+  consistent with (5.4.9)-(5.4.11) is ŝ_q = x̂2 - q̇r(x̂1), q̇r(x̂1) = q̇1d - K1(x̂1 - q1d), used here.
+* (5.3.4): "substitution of θ = θd - e_θ" contradicts e_θ = θ - θd of (5.2.2); (5.3.4) itself is right
+  for θ = θd + e_θ, which is what is used.
+* (5.5.12) prints "+ Y_d e_p" with e_p = P - P̂; with θd = Y_d P̂ + ... it is "- Y_d e_p", and then the
+  printed adaptation law (5.5.10) P̂̇ = -M_p⁻¹ Y_dᵀ s_q is exactly the one that cancels it in V̇ (checked).
+  s_q is not measurable: the observer's ŝ_q is used (as θd does).
+* "choose u in (5.4.5)" means (5.2.5); "(4.5.11)" means (5.5.11).
+* (5.4.14) cancels the motor inertia with the *measured* θ̈ = Ks q̈2c. With q̈2c the backward difference
+  of the sampled motor velocity this is unstable at any sample time: the inertia cancellation turns the
+  motor loop into Jm (T/2) s³ + 0·s² + (Dm + K4) s + (Ks + K3) (no s² term: two roots in the right
+  half plane, growth ≈ (Ks + K3) / (2 (Dm + K4)) 1/s), and at T = 2 ms with K4 = Ks the velocity loop
+  alone (ε = T K4/Jm ≈ 100) diverges within a few samples. ``acceleration_feedback`` κ (default 1:
+  the print) cancels κ Jm with the measurement and feeds (1 - κ) Jm Ks⁻¹θ̈d forward instead; κ = 0 is
+  the feedforward form of (5.3.5). The continuous error dynamics become
+  (1 - κ) Jm ë_kθ + (Dm + K4) ė_kθ + (Ks + K3) e_kθ = Ks e_q, equal to (5.4.15) for κ = 1.
+
+θ̇d, θ̈d are computed either digitally (``derivatives="digital"``: backward differences at the sample
+rate, what the thesis did) or analytically (``"analytic"``: the chain rule along the model-predicted link
+motion from the *estimated* link state, Remark 5.4.2: :func:`~flexarm.control._common.link_jet` gives
+q̈1, q⃛1 at (x̂1, x̂2, q2, q̇2) and :func:`~flexarm.control._common.derivatives_along` differentiates θd).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+
+import numpy as np
+
+from flexarm.control._common import BackwardDifference, Law, derivatives_along, gain, link_jet
+from flexarm.errors import ConfigError
+from flexarm.observers.robust_sliding import RobustBounds, RobustSlidingObserver, parameter_box, robust_bounds
+from flexarm.observers.sliding import LinkModel, SlidingObserver
+from flexarm.signals import ReferenceSample
+
+#: Gains of thesis 5.7 (K3, K4 as multiples of Ks).
+THESIS_GAINS = {"K1": 1.0, "K2": 50.0, "K3_over_Ks": 5.0, "K4_over_Ks": 1.0}
+#: Observer gains of thesis 5.7.
+THESIS_OBSERVER = {"Q": 30.0, "lambda1": (0.01, 0.1), "gamma1": 200.0, "gamma2": 100.0}
+
+
+def _observer_gains(model, given) -> dict:
+    """The 5.7 observer gains (Λ1 = (0.01, 0.1) on 2 joints, 0.05 per joint otherwise) updated by ``given``."""
+    out = dict(THESIS_OBSERVER)
+    if model.n != 2:
+        out["lambda1"] = 0.05
+    out.update(given or {})
+    return out
+
+
+def thesis_gains(model, K4_over_Ks: float = 1.0, K3_over_Ks: float = 5.0) -> dict:
+    """K1 = I, K2 = 50 I, K3 = 5 Ks, K4 = 1.0 Ks (5.7) for ``model`` (K3, K4 scalable)."""
+    return {"K1": 1.0, "K2": 50.0, "K3": K3_over_Ks * model.stiffness, "K4": K4_over_Ks * model.stiffness}
+
+
+def shifted(ref: ReferenceSample, tau: float) -> ReferenceSample:
+    """The reference at t + τ by its 4th-order Taylor expansion (exact derivatives up to q1d⁽⁴⁾ at τ = 0,
+    which is all :func:`derivatives_along` needs for θ̇d and θ̈d)."""
+    if tau == 0.0:
+        return ref
+    t2, t3, t4 = tau * tau / 2, tau**3 / 6, tau**4 / 24
+    return ReferenceSample(
+        ref.t + tau,
+        ref.q + tau * ref.dq + t2 * ref.ddq + t3 * ref.d3q + t4 * ref.d4q,
+        ref.dq + tau * ref.ddq + t2 * ref.d3q + t3 * ref.d4q,
+        ref.ddq + tau * ref.d3q + t2 * ref.d4q,
+        ref.d3q + tau * ref.d4q,
+        ref.d4q,
+        ref.x,
+    )
+
+
+class _ArmView:
+    """``forward_dynamics`` of a :class:`LinkModel` with the interface :func:`link_jet` expects."""
+
+    def __init__(self, links: LinkModel):
+        self.links = links
+
+    def forward_dynamics(self, q, v, tau, damping=None):
+        return self.links.forward(q, v, tau)
+
+
+# ============================================================================ shared machinery
+class _Tracking(Law):
+    """θd synthesis, its derivatives and the gains shared by the three laws."""
+
+    measures = frozenset()
+
+    def __init__(self, model, *, K1, K2, K3, K4, sample_time, P=None, derivatives="analytic"):
+        self.model = model
+        self.n = model.n
+        self.K1 = gain(K1, model, "K1")
+        self.K2 = gain(K2, model, "K2")
+        self.K3 = gain(K3, model, "K3")
+        self.K4 = gain(K4, model, "K4")
+        if derivatives not in ("analytic", "digital"):
+            raise ConfigError(f"derivatives must be 'analytic' or 'digital', got {derivatives!r}")
+        self.derivatives = derivatives
+        if not (isinstance(sample_time, (int, float)) and np.isfinite(sample_time) and sample_time > 0):
+            raise ConfigError(f"sample_time must be a finite number > 0 [s], got {sample_time!r}")
+        self.T = float(sample_time)
+        self.links = LinkModel(model, P)  # the law's link parameters P (A5.4) or the estimate P̂
+        self.P = self.links.P.copy()
+        self.Ks, self.Jm, self.Dm = model.stiffness, model.rotor_inertia, model.motor_damping
+        self._jet_model = SimpleNamespace(arm=_ArmView(self.links), stiffness=self.Ks, link_damping=self.links.D)
+        self.d1 = BackwardDifference(self.T, self.n)
+        self.d2 = BackwardDifference(self.T, self.n)
+        self._log: dict[str, np.ndarray] = {}
+
+    # θd of (5.3.1)/(5.4.8)/(5.5.9) at (q1, v1) (measured or estimated) and parameters P
+    def regressor_terms(self, ref: ReferenceSample, q1, v1):
+        e = q1 - ref.q
+        qr_dot = ref.dq - self.K1 * e
+        qr_ddot = ref.ddq - self.K1 * (v1 - ref.dq)
+        s = v1 - qr_dot
+        Y = self.model.link_regressor(q1, v1, qr_ddot, v_ref=qr_dot, drop_zero=True)
+        return Y, s, e
+
+    def theta_d(self, ref, q1, v1, P):
+        Y, s, e = self.regressor_terms(ref, q1, v1)
+        return Y @ P + self.Ks * ref.q - self.K2 * s, Y, s, e
+
+    def theta_d_derivatives(self, ref, q1, v1, q2, v2, P, dP=None):
+        """(θd, θ̇d, θ̈d, Y_d, s, e) analytically or digitally."""
+        th, Y, s, e = self.theta_d(ref, q1, v1, P)
+        if self.derivatives == "digital":
+            dth = self.d1(th)
+            return th, dth, self.d2(dth), Y, s, e
+        self._jet_model.link_damping = self.links.D
+        a1, j1 = link_jet(self._jet_model, q1, v1, q2, v2)
+        Pdot = np.zeros_like(P) if dP is None else dP
+
+        def fn(tau, q, v):
+            return self.theta_d(shifted(ref, tau), q, v, P + tau * Pdot)[0]
+
+        _, dth, ddth = derivatives_along(fn, q1, v1, a1, j1)
+        return th, dth, ddth, Y, s, e
+
+    def reset(self, t0, y, ref):
+        self.d1 = BackwardDifference(self.T, self.n)
+        self.d2 = BackwardDifference(self.T, self.n)
+
+    def internals(self):
+        return self._log
+
+    def _diff_state(self):
+        if self.derivatives == "analytic":  # the differentiators are unused: no memory
+            return np.zeros(0)
+        return np.concatenate([self.d1.state(), self.d2.state()])
+
+    def _set_diff_state(self, z):
+        n = self.n
+        if self.derivatives == "analytic":
+            return
+        self.d1.set_state(z[:n])
+        self.d2.set_state(z[n:2 * n])
+
+
+# ============================================================================ 5.3: full state
+class FullStateTracking(_Tracking):
+    """Nonadaptive tracking with link and motor measurements, (5.3.1) and (5.3.5).
+
+        θd = Y_d(q1, q̇1, q̇r, q̈r) P + Ks q1d - K2 s_q                                            (5.3.1)
+        u  = Jm Ks⁻¹ q̈rθ + Dm Ks⁻¹ q̇rθ - K4 Ks⁻¹ s_θ + (θd - Ks q1d)                             (5.3.5)
+
+    Error dynamics (5.3.4), (5.3.6); Lyapunov function (5.3.7), logged as ``V``:
+    V = ½{s_qᵀ M s_q + s_θᵀ Ks⁻¹Jm Ks⁻¹ s_θ + (e_q - e_kθ)ᵀ Ks (e_q - e_kθ)},
+    V̇ = -s_qᵀ(K2 + D)s_q - s_θᵀKs⁻¹(Dm + K4)Ks⁻¹s_θ - (e_q - e_kθ)ᵀK1Ks(e_q - e_kθ) (re-derived: holds).
+    The thesis gives no gains for this law; the motor velocity gain is Jm K1 + K4, so at a sample time
+    T the velocity loop needs T (Jm K1 + K4) / Jm well below 2.
+
+    Parameters
+    ----------
+    model : FlexibleJointArm
+        Ks, Jm, Dm (A5.3), kinematics; link parameters from ``P`` (default: the model's).
+    K1, K2, K3, K4 : float, (n,) or diagonal
+        K1 [1/s], K2 [N m s/rad], K4 [N m s/rad] (K3 is unused by this law, accepted for symmetry).
+    sample_time : float
+        T [s] (digital derivatives).
+    P : (r + n,), optional
+        Link parameters [π_b; D].
+    derivatives : "analytic" or "digital"
+    """
+
+    measures = frozenset({"q1", "v1", "q2", "v2"})
+
+    def __init__(self, model, *, K1=1.0, K2=50.0, K3=None, K4, sample_time=0.002, P=None, derivatives="analytic"):
+        super().__init__(model, K1=K1, K2=K2, K3=model.stiffness if K3 is None else K3, K4=K4,
+                         sample_time=sample_time, P=P, derivatives=derivatives)
+
+    def __call__(self, t, y, ref):
+        q1, v1, q2, v2 = y.q1, y.v1, y.q2, y.v2
+        th, dth, ddth, _, s, e = self.theta_d_derivatives(ref, q1, v1, q2, v2, self.P)
+        Ks, K1 = self.Ks, self.K1
+        theta, dtheta = Ks * q2, Ks * v2
+        e_th = theta - th
+        qr_th_dot = dth - K1 * e_th
+        qr_th_ddot = ddth - K1 * (dtheta - dth)
+        s_th = dtheta - qr_th_dot
+        u = self.Jm / Ks * qr_th_ddot + self.Dm / Ks * qr_th_dot - self.K4 / Ks * s_th + (th - Ks * ref.q)
+        ek = e_th / Ks
+        M = self.links.mass(q1)
+        V = 0.5 * (s @ M @ s + s_th @ (self.Jm / Ks**2 * s_th) + (e - ek) @ (Ks * (e - ek)))
+        self._log = {"theta_d": th, "V": np.array([V]), "e_ktheta": ek}
+        return u
+
+    def state(self):
+        return self._diff_state()
+
+    def set_state(self, z):
+        self._set_diff_state(np.asarray(z, dtype=float))
+
+
+# ============================================================================ 5.4: sliding observer
+class ObserverTracking(_Tracking):
+    """Nonadaptive tracking with the sliding observer, motor measurements only, (5.4.8) and (5.4.14).
+
+        θd = Y_d(x̂1, x̂2, q̇r, q̈r) P + Ks q1d - K2 ŝ_q,   ŝ_q = x̂2 - q̇r,  q̇r = q̇1d - K1(x̂1 - q1d)  (5.4.8)
+        u  = (θd - Ks q1d) + Dm Ks⁻¹ θ̇d - K3 e_kθ - K4 ė_kθ + κ Jm q̈2c + (1 - κ) Jm Ks⁻¹ θ̈d          (5.4.14)
+
+    with e_kθ = q2 - Ks⁻¹θd, ė_kθ = q̇2 - Ks⁻¹θ̇d and q̈2c the sensors' motor acceleration (κ = 1 is the
+    print, see the module docstring). The observer (5.4.2) gives x̂1, x̂2 from q2, q̇2, q̈2c and the held
+    torque. Logged: ``q1_hat``, ``v1_hat``, ``theta_d``, ``e_ktheta``, ``q1c`` and ``V``, the Lyapunov
+    function (5.4.18) evaluated on what the law knows,
+    V̂ = ½{ŝ_qᵀM̂ŝ_q + wᵀM̂w + e_kθᵀ(Dm + K4)e_kθ + (ê_q - e_kθ)ᵀKs(ê_q - e_kθ)}, ê_q = x̂1 - q1d and
+    w the observer's surrogate of x̃2 (:func:`lyapunov_along` gives the true V after a run).
+
+    Parameters
+    ----------
+    model : FlexibleJointArm
+        Ks, Jm, Dm (A5.3) and the kinematics; link parameters ``P`` (A5.4; default the model's).
+    K1, K2, K3, K4 : float, (n,) or diagonal
+        K1 [1/s], K2 [N m s/rad], K3 [N m/rad], K4 [N m s/rad] (5.7: I, 50 I, 5 Ks, 1.0 Ks).
+    observer : SlidingObserver, optional
+        Default: the 5.7 observer built from the same model and P (gains ``observer_gains`` override).
+    sample_time : float
+        T [s].
+    derivatives : "analytic" or "digital"
+    acceleration_feedback : float in [0, 1]
+        κ (1: (5.4.14) as printed).
+    """
+
+    measures = frozenset({"q2", "v2", "a2"})
+
+    def __init__(self, model, *, K1=1.0, K2=50.0, K3, K4, observer=None, sample_time=0.002, P=None,
+                 derivatives="analytic", acceleration_feedback: float = 1.0, observer_gains=None):
+        super().__init__(model, K1=K1, K2=K2, K3=K3, K4=K4, sample_time=sample_time, P=P, derivatives=derivatives)
+        kappa = float(acceleration_feedback)
+        if not (np.isfinite(kappa) and 0.0 <= kappa <= 1.0):
+            raise ConfigError(f"acceleration_feedback must be in [0, 1], got {acceleration_feedback!r}")
+        self.kappa = kappa
+        if observer is None:
+            observer = SlidingObserver(model, sample_time=sample_time, P=self.P,
+                                       **_observer_gains(model, observer_gains))
+        if not set(observer.measures) <= set(self.measures):
+            raise ConfigError(f"observer must be motor-only, it measures {sorted(observer.measures)}")
+        if abs(observer.T - self.T) > 1e-12:
+            raise ConfigError(f"observer sample_time {observer.T} differs from the law's {self.T}")
+        self.observer = observer
+
+    def reset(self, t0, y, ref):
+        super().reset(t0, y, ref)
+        self.observer.reset()
+
+    def _parameters(self):
+        return self.P, None
+
+    def _adapt(self, Y, s):
+        pass
+
+    def __call__(self, t, y, ref):
+        obs = self.observer
+        est = obs.estimate(t, y)
+        x1h, x2h = est.q1, est.v1
+        P, dP = self._parameters()
+        q2, v2 = y.q2, y.v2
+        th, dth, ddth, Y, s, e = self.theta_d_derivatives(ref, x1h, x2h, q2, v2, P, dP)
+        Ks = self.Ks
+        ek = q2 - th / Ks
+        dek = v2 - dth / Ks
+        u = (th - Ks * ref.q) + self.Dm / Ks * dth - self.K3 * ek - self.K4 * dek + self.kappa * self.Jm * y.a2
+        if self.kappa != 1.0:
+            u = u + (1.0 - self.kappa) * self.Jm / Ks * ddth
+        obs.hold(u)
+        w = obs.velocity_error_surrogate()
+        M = self.links.mass(x1h)
+        V = 0.5 * (s @ M @ s + w @ M @ w + ek @ ((self.Dm + self.K4) * ek) + (e - ek) @ (Ks * (e - ek)))
+        self._log = {"q1_hat": x1h, "v1_hat": x2h, "q1c": est.extra["q1c"], "theta_d": th, "e_ktheta": ek,
+                     "V": np.array([V])}
+        self._adapt(Y, s)
+        return u
+
+    def state(self):
+        return np.concatenate([self.observer.state(), self._diff_state()])
+
+    def set_state(self, z):
+        z = np.asarray(z, dtype=float)
+        k = self.observer.state().size
+        self.observer.set_state(z[:k])
+        self._set_diff_state(z[k:])
+
+
+# ============================================================================ 5.5: adaptive + robust observer
+class AdaptiveObserverTracking(ObserverTracking):
+    """Adaptive tracking with the robust sliding observer, motor measurements only: (5.5.9), (5.5.10), (5.4.14).
+
+        θd = Y_d(x̂1, x̂2, q̇r, q̈r) P̂ + Ks q1d - K2 ŝ_q                                             (5.5.9)
+        P̂̇  = -M_p⁻¹ Y_dᵀ ŝ_q,  projected onto the known box [lower, upper] (A5.5)                   (5.5.10)
+
+    and u of (5.4.14) (see :class:`ObserverTracking`). Discretely P̂(k+1) = Π(P̂(k) - T Γ Y_dᵀ ŝ_q), Π the
+    componentwise clip to the box: the projection never increases ‖P̂ - P‖ for a truth inside the box,
+    so the estimates stay bounded whatever the observer errors (which the continuous proof assumes
+    away). The analytic θ̇d includes the Y_d P̂̇ term. ``P_hat`` is logged.
+
+    Parameters (besides those of :class:`ObserverTracking`)
+    ----------
+    P0 : (r + n,)
+        Initial estimate P̂(0) (5.7: the "50 %" set).
+    lower, upper : (r + n,)
+        Known bounds of P (A5.5); P0 must lie inside.
+    adaptation : float, (r + n,) or diagonal
+        Γ = M_p⁻¹ (5.7: 0.4 I).
+    observer : RobustSlidingObserver, optional
+        Default: built on the model with link parameters P0 and ρ0..ρ3 from :func:`robust_bounds` over
+        the box along ``configurations``.
+    observer_follows_estimate : bool
+        Feed P̂ to the observer's β̂, M̂ every sample (default False: the observer keeps the nominal P0
+        and its robust term covers the box, as in the Δβ bound of 5.5.1).
+    """
+
+    def __init__(self, model, *, P0, lower, upper, adaptation=0.4, K1=1.0, K2=50.0, K3, K4, observer=None,
+                 sample_time=0.002, derivatives="analytic", acceleration_feedback: float = 1.0,
+                 observer_follows_estimate: bool = False, configurations=None, rho=None, observer_gains=None):
+        lo, hi = parameter_box(model, lower, upper)
+        P0 = np.asarray(P0, dtype=float)
+        if P0.shape != lo.shape or not np.all(np.isfinite(P0)):
+            raise ConfigError(f"P0 has shape {P0.shape}, expected {lo.shape}, finite")
+        if np.any(P0 < lo) or np.any(P0 > hi):
+            raise ConfigError("P0 must lie inside the bounds [lower, upper]")
+        size = lo.size
+        a = np.asarray(adaptation, dtype=float)
+        if a.ndim == 2:
+            if a.shape != (size, size) or np.any(a - np.diag(np.diag(a))):
+                raise ConfigError(f"adaptation must be a scalar, ({size},) or diagonal ({size}, {size}), "
+                                  f"got shape {a.shape}")
+            a = np.diag(a).copy()
+        a = np.broadcast_to(a, (size,)).copy() if a.ndim <= 1 and a.size in (1, size) else None
+        if a is None or not np.all(np.isfinite(a)) or np.any(a <= 0):
+            raise ConfigError(f"adaptation must be finite and > 0, a scalar or one per parameter ({size}), "
+                              f"got {adaptation!r}")
+        self.lower, self.upper, self.gamma = lo, hi, a
+        if observer is None:
+            if rho is None:
+                rho = robust_bounds(model, lo, hi, P_model=None if observer_follows_estimate else P0,
+                                    configurations=configurations)
+            observer = RobustSlidingObserver(model, sample_time=sample_time, P=P0, rho=rho,
+                                             **_observer_gains(model, observer_gains))
+        super().__init__(model, K1=K1, K2=K2, K3=K3, K4=K4, observer=observer, sample_time=sample_time, P=P0,
+                         derivatives=derivatives, acceleration_feedback=acceleration_feedback)
+        self.P0 = P0.copy()
+        self.P_hat = P0.copy()
+        self.follow = bool(observer_follows_estimate)
+        self._dP = np.zeros(size)
+
+    @property
+    def rho(self):
+        return getattr(self.observer, "rho", None)
+
+    def reset(self, t0, y, ref):
+        super().reset(t0, y, ref)
+        self.P_hat = self.P0.copy()
+        self._dP = np.zeros_like(self.P0)
+        self.links.set(self.P_hat)
+
+    def _parameters(self):
+        self.links.set(self.P_hat)
+        if self.follow:
+            self.observer.set_parameters(self.P_hat)
+        return self.P_hat, self._dP
+
+    def _adapt(self, Y, s):
+        self._log["P_hat"] = self.P_hat.copy()
+        dP = -self.gamma * (Y.T @ s)  # (5.5.10)
+        new = np.clip(self.P_hat + self.T * dP, self.lower, self.upper)
+        self._dP = (new - self.P_hat) / self.T
+        self.P_hat = new
+
+    def state(self):
+        return np.concatenate([super().state(), self.P_hat, self._dP])
+
+    def set_state(self, z):
+        z = np.asarray(z, dtype=float)
+        size = self.P0.size
+        super().set_state(z[:-2 * size])
+        self.P_hat = z[-2 * size:-size].copy()
+        self._dP = z[-size:].copy()
+
+
+# ============================================================================ stability conditions
+@dataclass(frozen=True)
+class TrackingConditions:
+    """Conditions (5.4.16)-(5.4.17) / (5.5.13)-(5.5.14) of Theorems 5.4.2 / 5.5.1 for a gain set.
+
+    Δ1..Δ3 and ``margin_16`` = Δ1Δ2 - Δ3²/4 per joint; ``KD_Q`` = (K2 + D)_e (Q)_e; ``W2_max`` =
+    max over the trajectory of ‖W2‖₂ (W2 = M(q̂1)K1 + C(q̂1, q̇r) - K2 on q̂1 = q1d, q̇r = q̇1d; the spectral
+    norm is what bounds s_qᵀW2x̃2, W2 being unsymmetric), ``W2_max_eig`` the largest |eigenvalue| seen,
+    ``margin_17`` = KD_Q - W2_max²/4; the thesis's printed bound construction is reproduced in
+    ``W2_bound_thesis`` and ``KD_Q_thesis`` = (K2 + Dm)_e (Q)_e (see :func:`tracking_conditions`).
+    """
+
+    delta1: np.ndarray
+    delta2: np.ndarray
+    delta3: np.ndarray
+    margin_16: np.ndarray
+    KD_Q: float
+    KD_Q_thesis: float
+    W2_max: float
+    W2_max_eig: float
+    W2_bound_thesis: float
+    margin_17: float
+    details: dict = field(default_factory=dict)
+
+    @property
+    def satisfied(self) -> bool:
+        return bool(np.all(self.margin_16 > 0) and self.margin_17 > 0)
+
+
+def tracking_conditions(model, gains: dict, reference, *, Q=30.0, P=None, samples: int = 801) -> TrackingConditions:
+    """Evaluate (5.4.16)-(5.4.17) (equivalently (5.5.13)-(5.5.14) with Q1 for Q) for ``gains``
+    {K1, K2, K3, K4} along ``reference``.
+
+        Δ1 = K1 + (Dm + K4)⁻¹Ks,  Δ2 = K3/Ks + 1 + (Dm + K4)⁻¹Ks + (Dm + K4)⁻¹K3,
+        Δ3 = K1 + 1 + 2(Dm + K4)⁻¹Ks + (Dm + K4)⁻¹K3;    (5.4.16): Δ1Δ2 > Δ3²/4;
+        (5.4.17): (K2 + D)_e (Q)_e > (W2)_E² / 4.
+
+    The 5.7 figures: (K2 + D)_e(Q)_e = 1528.8 is (50 + 0.96)·30, i.e. with Dm2 for D (the link damping
+    gives (50 + 3.154)·30 = 1594.6); (W2)_E = 62.93 is the triangle-inequality bound
+    ‖M‖max·K1 + ‖C‖/‖q̇‖ · ‖q̇1d‖max + K2 = 4.24 + 1.64·‖(2.44, 4.71)‖ + 50, with 5.7's printed M, C
+    bounds and quoted peak velocities (returned as ``W2_bound_thesis``), not the maximum along the path.
+    """
+    missing = {"K1", "K2", "K3", "K4"} - set(gains)
+    if missing:
+        raise ConfigError(f"gains needs K1, K2, K3, K4; missing {sorted(missing)}")
+    K1, K2 = gain(gains["K1"], model, "K1"), gain(gains["K2"], model, "K2")
+    K3, K4 = gain(gains["K3"], model, "K3"), gain(gains["K4"], model, "K4")
+    Qv = gain(Q, model, "Q")
+    Ks, Dm = model.stiffness, model.motor_damping
+    links = LinkModel(model, P)
+    a = Ks / (Dm + K4)
+    d1 = K1 + a
+    d2 = K3 / Ks + 1 + a + K3 / (Dm + K4)
+    d3 = K1 + 1 + 2 * a + K3 / (Dm + K4)
+    margin16 = d1 * d2 - d3**2 / 4
+    KD = float(np.min(K2 + links.D))
+    Qe = float(np.min(Qv))
+    ts = np.linspace(0.0, reference.duration, samples)
+    w2n = w2e = 0.0
+    Mmax = Cmax = vmax = 0.0
+    for t in ts:
+        r = reference(float(t))
+        M = links.mass(r.q)
+        C = links.coriolis(r.q, r.dq)
+        W2 = M * K1[None, :] + C - np.diag(K2)
+        w2n = max(w2n, float(np.linalg.norm(W2, 2)))
+        w2e = max(w2e, float(np.abs(np.linalg.eigvals(W2)).max()))
+        Mmax = max(Mmax, float(np.linalg.eigvalsh(M).max()))
+        nv = float(np.linalg.norm(r.dq))
+        vmax = max(vmax, nv)
+        if nv > 0:
+            Cmax = max(Cmax, float(np.linalg.norm(C, 2)) / nv)
+    bound_thesis = 4.24 * float(np.max(K1)) + 1.64 * float(np.hypot(2.44, 4.71)) + float(np.max(K2))
+    return TrackingConditions(
+        delta1=d1, delta2=d2, delta3=d3, margin_16=margin16, KD_Q=KD * Qe,
+        KD_Q_thesis=float(np.min(K2 + Dm)) * Qe, W2_max=w2n, W2_max_eig=w2e, W2_bound_thesis=bound_thesis,
+        margin_17=KD * Qe - w2n**2 / 4,
+        details={"M_max_eig": Mmax, "C_per_velocity": Cmax, "max_speed": vmax,
+                 "W2_bound_along_path": Mmax * float(np.max(K1)) + Cmax * vmax + float(np.max(K2))},
+    )
+
+
+def lyapunov_along(result, plant, law) -> np.ndarray:
+    """The true Lyapunov function (5.4.18) along a run of an observer law (uses the plant's truth):
+    V = ½{s_qᵀMs_q + x̃2ᵀMx̃2 + e_kθᵀ(Dm + K4)e_kθ + (e_q - e_kθ)ᵀKs(e_q - e_kθ)}, with
+    s_q = q̇1 - q̇1d + K1 e_q, x̃2 = q̇1 - x̂2 and e_kθ = q2 - Ks⁻¹θd (θd logged by the law)."""
+    n = plant.n
+    X, R = result.x, result.ref
+    th, v1h = result.internals["theta_d"], result.internals["v1_hat"]
+    Ks, K1 = plant.stiffness, law.K1
+    out = np.empty(len(X))
+    for k in range(len(X)):
+        q1, v1, q2 = X[k, :n], X[k, n:2 * n], X[k, 2 * n:3 * n]
+        e = q1 - R["q"][k]
+        s = v1 - R["dq"][k] + K1 * e
+        x2t = v1 - v1h[k]
+        ek = q2 - th[k] / Ks
+        M = plant.arm.M(q1)
+        out[k] = 0.5 * (s @ M @ s + x2t @ M @ x2t + ek @ ((plant.motor_damping + law.K4) * ek)
+                        + (e - ek) @ (Ks * (e - ek)))
+    return out
+
+
+__all__ = ["THESIS_GAINS", "THESIS_OBSERVER", "AdaptiveObserverTracking", "FullStateTracking", "ObserverTracking",
+           "RobustBounds", "TrackingConditions", "lyapunov_along", "shifted", "thesis_gains", "tracking_conditions"]

@@ -1,0 +1,312 @@
+"""The sliding observer of Canudas de Wit and Slotine (1991) for the link subsystem, thesis (5.4.1)-(5.4.7).
+
+Link subsystem (5.2.4) with x1 = q1, x2 = q̇1 and θ = Ks q2 (5.2.1):
+
+    ẋ1 = x2,   ẋ2 = β(x1, x2) + M⁻¹(x1) θ,   β(x1, x2) = -M⁻¹(x1)[C(x1, x2) x2 + G(x1) + D x2 + Ks x1]  (5.4.1)
+
+(the print's "C(x1, x2) + G" lacks the vector x2). The observer (5.4.2) is
+
+    x̂̇1 = Γ1 x̃1 + Λ1 sgn(x̃1) + x̂2
+    x̂̇2 = Γ2 x̃1 + Λ2 sgn(x̃1) + β(x1, x̂2) + M⁻¹(x1) θ,        x̃i = xi - x̂i,
+
+with the state-dependent Λ2 of (5.4.7), Λ2 = M⁻¹(x1)(Q - C(x1, x̂2) - D) Λ1, which puts the reduced
+dynamics on the sliding surface x̃1 = 0 at ẋ̃2 = -M⁻¹(C(x1, x2) + Q) x̃2 (5.4.4); on the surface
+|x̃2i| < λ1i (Remark 5.4.1).
+
+Where x1 comes from (A5.1, (5.2.5), section 5.6). Only the motors are measured (``measures = {q2, v2,
+a2}``); the link position fed to β is computed from the motor equation:
+
+    q1c = q2 + Ks⁻¹(Jm q̈2c + Dm q̇2 - u),
+
+with q̈2c the sensors' backward difference of the measured motor velocity (5.7) and u the torque that was
+*held during the interval over which q̈2c was measured* (u(k-1) at sample k): the motor equation holds
+with that torque, so the residual of q1c is Ks⁻¹Jm(q̈2c - q̈2(t_k⁻)) ≈ Ks⁻¹Jm q⃛2 T/2 (≈ 1e-5 rad on the
+SCARA). Using u(k) would need the estimate that u(k) is computed from: an algebraic loop.
+
+Digital implementation (the thesis does not say; this is the choice made here):
+
+* Timing of q1c. q̈2c = (q̇2(k) - q̇2(k-1))/T is the *mean* motor acceleration over [t_{k-1}, t_k], so
+  (5.2.5) is used in its interval-mean form, which holds exactly under the held torque:
+  mean q1 = mean q2 + Ks⁻¹(Jm q̈2c + Dm (q2(k) - q2(k-1))/T - u(k-1)), mean q2 from the cubic Hermite of
+  (q2, q̇2). x1(t) on [t_{k-1}, t_k] is the quadratic whose means over the last three intervals are
+  these values (error O(T³ q⃛1)); ``q1c`` (logged) is its value at t_k. Pointwise q1c(k) with q̈2c
+  (the formula of 5.6) is off by Ks⁻¹Jm q⃛2 T/2 (1.2e-5 rad here, twice the boundary layer of joint 1),
+  and a linear interpolation of pointwise values makes the observer track the chord, whose slope is q̇1
+  half a sample earlier: a velocity error T q̈1/2 ≈ 0.03 rad/s at 2 ms on the SCARA square, three
+  times λ11 = 0.01, i.e. the observer leaves its sliding surface (both measured).
+* Between samples t_{k-1} -> t_k the observer ODE is integrated by ``substeps`` classical RK4 steps with
+  that x1(t) and θ(t) = Ks q2(t) from the cubic Hermite of (q2, q̇2) at both ends. The estimate
+  delivered at t_k therefore already uses the sample of t_k (no one-sample delay).
+* sgn is replaced by a boundary-layer saturation sat(x̃1/φ) with φ = Λ1 τ_b (``layer_time`` τ_b):
+  inside the layer the correction is linear with the same ratio Λ2 Λ1⁻¹, so the reduced dynamics (5.4.4)
+  are unchanged, x̃1 stays within τ_b |x̃2| of the surface and the fast observer pole sits at -1/τ_b.
+  Without it (``layer_time=0``: the literal sgn) an explicit integrator chatters: x̂1 by ~Λ1 h and x̂2
+  by ~|Λ2| h per step (h = T/substeps), which at 2 ms and 4 substeps is ~5e-6 rad and ~0.01 rad/s on
+  the SCARA, fed straight into θd and its derivative. The layer also makes the one-period map
+  differentiable, which :func:`flexarm.analysis.sampled_stability` needs. Default τ_b = T/4 with
+  4 substeps (h/τ_b = 1, well inside RK4's stability region together with Γ1).
+* Generic over any URDF: every M⁻¹(·) is one ABA call (``pinocchio.aba``) on a model whose inertias
+  realise the (estimated) base parameters, never an explicit inverse. Λ2 sgn and β are combined into
+  one ABA solve: x̂̇2 = Γ2 x̃1 + ABA(x1, x̂2, θ - Ks x1 - D x̂2 + (Q - D) w - C(x1, x̂2) w), w = Λ1 sat(x̃1/φ).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from flexarm.errors import ConfigError
+from flexarm.flexjoint.model import per_joint
+from flexarm.signals import Estimate, Measurement
+
+
+def _gain(value, model, name: str, *, positive: bool = True) -> np.ndarray:
+    return per_joint(value, model.n, name, model.arm.joint_names, positive=positive)
+
+
+class LinkModel:
+    """The link subsystem M, C, G, D of a flexible-joint model for a parameter vector P1 = [π_b; D].
+
+    π_b are the base parameters of ``model.arm.base_parameters(drop_zero=True)`` (for the thesis SCARA:
+    ZZ1R = P1, MX2 = P3 / l1, ZZ2 = P2 of 5.7), D the link dampings: exactly the columns of
+    ``model.link_regressor(..., drop_zero=True)``, so Y_d P1 and the dynamics below always agree.
+
+    A base-parameter vector is realised by a full inertial vector π = π0 + K⁺(π_b - K π0) (π0 the model's
+    own, K the base map; the dropped structural zeros stay zero), written into a private copy of the
+    Pinocchio model. That π need not be physically consistent body by body (an estimate rarely is), but
+    M, C, G depend on π only through π_b, and ABA is the exact block factorisation of M⁻¹ whenever M is
+    positive definite, which is all that is needed. :meth:`check_positive` tests that on sample
+    configurations.
+    """
+
+    def __init__(self, model, P=None):
+        self.fj = model
+        self.arm = model.arm
+        self.base = model.arm.base_parameters(drop_zero=True)
+        self.r = self.base.size
+        self.n = model.n
+        self.pin_model = self.arm.model.copy()
+        self.data = self.pin_model.createData()
+        self._pi0 = np.array(self.arm.pi, dtype=float)
+        self._Kpinv = np.linalg.pinv(self.base.K)
+        self.P = None
+        self.set(self.nominal() if P is None else P)
+
+    @property
+    def size(self) -> int:
+        return self.r + self.n
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(self.base.names) + tuple(f"D{i}" for i in range(1, self.n + 1))
+
+    def nominal(self) -> np.ndarray:
+        """P1 of the model itself: [π_b(model.arm.pi); model.link_damping]."""
+        return np.concatenate([self.base.project(self._pi0), self.fj.link_damping])
+
+    def set(self, P) -> None:
+        """Realise P1 = [π_b; D] (shape (r + n,))."""
+        P = np.asarray(P, dtype=float)
+        if P.shape != (self.size,) or not np.all(np.isfinite(P)):
+            raise ConfigError(f"P has shape {P.shape}, expected ({self.size},) = {list(self.names)}; finite")
+        if self.P is not None and np.array_equal(P, self.P):
+            return
+        pi = self._pi0 + self._Kpinv @ (P[:self.r] - self.base.K @ self._pi0)
+        for j in range(1, self.pin_model.njoints):
+            self.pin_model.inertias[j] = pin.Inertia.FromDynamicParameters(pi[10 * (j - 1):10 * j])
+        self.P = P.copy()
+        self.D = P[self.r:].copy()
+
+    # ------------------------------------------------------------------ dynamics with these parameters
+    def forward(self, q, v, tau) -> np.ndarray:
+        """M⁻¹(τ - C(q, v) v - G - D v) by ABA."""
+        return pin.aba(self.pin_model, self.data, self.arm.config(q), v, tau - self.D * v).copy()
+
+    def coriolis(self, q, v) -> np.ndarray:
+        return pin.computeCoriolisMatrix(self.pin_model, self.data, self.arm.config(q), v).copy()
+
+    def mass(self, q) -> np.ndarray:
+        M = pin.crba(self.pin_model, self.data, self.arm.config(q))
+        return np.triu(M) + np.triu(M, 1).T
+
+    def gravity(self, q) -> np.ndarray:
+        return pin.computeGeneralizedGravity(self.pin_model, self.data, self.arm.config(q)).copy()
+
+    def check_positive(self, qs) -> float:
+        """Smallest eigenvalue of M over the configurations ``qs`` (must be > 0)."""
+        return min(float(np.linalg.eigvalsh(self.mass(q)).min()) for q in qs)
+
+
+class SlidingObserver:
+    """Sliding observer (5.4.2) with Λ2 of (5.4.7), motor measurements only (see the module docstring).
+
+    Parameters
+    ----------
+    model : FlexibleJointArm
+        The model the observer is built from (Ks, Jm, Dm: A5.3; link side: A5.4).
+    Q, lambda1, gamma1, gamma2 : float, (n,) or diagonal
+        Q of (5.4.4)/(5.4.7) [N m s/rad], Λ1 [rad/s], Γ1 [1/s], Γ2 [1/s²]; 5.7: Q = 30, Λ1 = (0.01, 0.1),
+        Γ1 = 200, Γ2 = 100.
+    sample_time : float
+        Interval T [s] between calls (the observer integrates over T each sample).
+    P : (r + n,), optional
+        Link parameters P1 = [π_b; D] used in β and M⁻¹ (default: the model's).
+    substeps : int
+        RK4 steps per sample.
+    layer_time : float, optional
+        Boundary-layer time constant τ_b [s] (φ = Λ1 τ_b); default T / 4; 0 gives the literal sgn.
+    x1_offset, x2_offset : (n,), optional
+        Initial estimation errors x̂(0) = x(0) - offset, to show the reaching phase.
+    """
+
+    measures = frozenset({"q2", "v2", "a2"})
+
+    def __init__(self, model, Q=30.0, lambda1=(0.01, 0.1), gamma1=200.0, gamma2=100.0, *, sample_time=0.002,
+                 P=None, substeps: int = 4, layer_time=None, x1_offset=None, x2_offset=None):
+        self.model = model
+        n = self.n = model.n
+        self.Q = _gain(Q, model, "Q")
+        self.L1 = _gain(lambda1, model, "lambda1")
+        self.G1 = _gain(gamma1, model, "gamma1", positive=False)
+        self.G2 = _gain(gamma2, model, "gamma2", positive=False)
+        if not (isinstance(sample_time, (int, float)) and np.isfinite(sample_time) and sample_time > 0):
+            raise ConfigError(f"sample_time must be a finite number > 0 [s], got {sample_time!r}")
+        self.T = float(sample_time)
+        if int(substeps) != substeps or substeps < 1:
+            raise ConfigError(f"substeps must be a positive integer, got {substeps!r}")
+        self.m = int(substeps)
+        tau_b = self.T / 4 if layer_time is None else layer_time
+        if not (np.isfinite(tau_b) and tau_b >= 0):
+            raise ConfigError(f"layer_time must be finite and >= 0 [s], got {layer_time!r}")
+        self.layer_time = float(tau_b)
+        self.phi = self.L1 * self.layer_time
+        self.links = LinkModel(model, P)
+        self.Ks, self.Jm, self.Dm = model.stiffness, model.rotor_inertia, model.motor_damping
+        self.x1_offset = np.zeros(n) if x1_offset is None else np.asarray(x1_offset, dtype=float)
+        self.x2_offset = np.zeros(n) if x2_offset is None else np.asarray(x2_offset, dtype=float)
+        for label, arr in (("x1_offset", self.x1_offset), ("x2_offset", self.x2_offset)):
+            if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+                raise ConfigError(f"{label} must be a finite ({n},) vector, got shape {arr.shape}")
+        self._init = False
+        self.x1_hat = np.zeros(n)
+        self.x2_hat = np.zeros(n)
+        self._prev = np.zeros(4 * n)  # q2, v2 of the previous sample, q1 averages over the last two intervals
+        self.u_prev = np.zeros(n)
+        self.q1c = np.zeros(n)
+        self.evaluations = 0
+
+    # ------------------------------------------------------------------ pieces
+    def link_position(self, y: Measurement, u_held) -> np.ndarray:
+        """q1c = q2 + Ks⁻¹(Jm q̈2c + Dm q̇2 - u) (5.2.5)/(5.6)."""
+        return self.model.link_position_from_motor(y.q2, y.v2, y.a2, u_held)
+
+    def injection(self, x1_tilde) -> np.ndarray:
+        """w = Λ1 sgn(x̃1), or Λ1 sat(x̃1/φ) inside the boundary layer."""
+        if self.layer_time == 0.0:
+            return self.L1 * np.sign(x1_tilde)
+        return self.L1 * np.clip(x1_tilde / self.phi, -1.0, 1.0)
+
+    def extra_acceleration(self, x1, x2h, theta, w) -> np.ndarray:
+        """Hook for the robust compensation t of (5.5.1); zero here."""
+        return 0.0
+
+    def rhs(self, x1, theta, x1h, x2h):
+        """(x̂̇1, x̂̇2) of (5.4.2) with Λ2 of (5.4.7)."""
+        lm = self.links
+        xt = x1 - x1h
+        w = self.injection(xt)
+        Cw = lm.coriolis(x1, x2h) @ w
+        tau = theta - self.Ks * x1 + (self.Q - lm.D) * w - Cw  # β + M⁻¹θ + Λ2 sgn in one ABA (D x̂2 inside)
+        self.evaluations += 1
+        dx1 = self.G1 * xt + w + x2h
+        dx2 = self.G2 * xt + lm.forward(x1, x2h, tau) + self.extra_acceleration(x1, x2h, theta, w)
+        return dx1, dx2
+
+    def _initialise(self, y: Measurement) -> None:
+        """x̂1(0): link position at rest consistent with q2 (q1 = q2 - Ks⁻¹ G(q1), fixed point), x̂2(0) = q̇2."""
+        q1 = np.array(y.q2, dtype=float)
+        for _ in range(20):
+            q1 = y.q2 - self.links.gravity(q1) / self.Ks
+        self.q1c = q1
+        self.x1_hat = q1 - self.x1_offset
+        self.x2_hat = np.array(y.v2, dtype=float) - self.x2_offset
+        v2 = np.asarray(y.v2, dtype=float)
+        self._prev = np.concatenate([y.q2, v2, q1 - 1.5 * self.T * v2, q1 - 0.5 * self.T * v2])
+        self._init = True
+
+    # ------------------------------------------------------------------ protocol
+    def reset(self) -> None:
+        self._init = False
+
+    def estimate(self, t: float, y: Measurement) -> Estimate:
+        """Advance the observer from the previous sample to this one with the new motor sample ``y``."""
+        if not self._init:
+            self._initialise(y)
+            return Estimate(self.x1_hat.copy(), self.x2_hat.copy(), {"q1c": self.q1c.copy()})
+        n, T, m = self.n, self.T, self.m
+        q20, v20, A1, A2 = (self._prev[i * n:(i + 1) * n] for i in range(4))
+        q21, v21 = y.q2, y.v2
+        # interval averages over [t_{k-1}, t_k]: the motor equation with the held u(k-1) holds exactly on
+        # average, with the mean acceleration = the backward difference a2 and the mean velocity the chord
+        avg_q2 = 0.5 * (q20 + q21) + T * (v20 - v21) / 12.0  # exact for the cubic Hermite q2
+        A3 = avg_q2 + (self.Jm * y.a2 + self.Dm * (q21 - q20) / T - self.u_prev) / self.Ks
+        # quadratic p(τ) (τ = (t - t_k)/T) with the last three interval averages A1, A2, A3
+        c = 0.5 * ((A3 - A2) - (A2 - A1))
+        b = (A3 - A2) + 2.0 * c
+        a = A3 + 0.5 * b - c / 3.0
+        q1c = a
+
+        def inputs(s):  # s in [0, 1] over [t_{k-1}, t_k]: x1 = p(s - 1); q2 cubic Hermite
+            s2, s3 = s * s, s * s * s
+            h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
+            q2 = h00 * q20 + h10 * T * v20 + h01 * q21 + h11 * T * v21
+            tau = s - 1.0
+            return a + b * tau + c * tau * tau, self.Ks * q2
+
+        x1h, x2h = self.x1_hat, self.x2_hat
+        h = T / m
+        for i in range(m):
+            s0 = i / m
+            xa, ta = inputs(s0)
+            xb, tb = inputs(s0 + 0.5 / m)
+            xc, tc = inputs(s0 + 1.0 / m)
+            k1 = self.rhs(xa, ta, x1h, x2h)
+            k2 = self.rhs(xb, tb, x1h + 0.5 * h * k1[0], x2h + 0.5 * h * k1[1])
+            k3 = self.rhs(xb, tb, x1h + 0.5 * h * k2[0], x2h + 0.5 * h * k2[1])
+            k4 = self.rhs(xc, tc, x1h + h * k3[0], x2h + h * k3[1])
+            x1h = x1h + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+            x2h = x2h + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+        self.x1_hat, self.x2_hat, self.q1c = x1h, x2h, q1c
+        self._prev = np.concatenate([q21, v21, A2, A3])
+        return Estimate(x1h.copy(), x2h.copy(), {"q1c": q1c.copy()})
+
+    def hold(self, u) -> None:
+        """Record the torque applied from this sample on (used in q1c at the next sample)."""
+        self.u_prev = np.array(u, dtype=float)
+
+    def update(self, t: float, y: Measurement, u) -> Estimate:
+        """Observer protocol (beside any law): estimate at t from ``y``, then hold ``u``."""
+        est = self.estimate(t, y)
+        self.hold(u)
+        return est
+
+    def sliding_bound(self) -> np.ndarray:
+        """|x̃2i| < λ1i on the sliding surface (Remark 5.4.1)."""
+        return self.L1.copy()
+
+    def velocity_error_surrogate(self) -> np.ndarray:
+        """The measurable stand-in for x̃2 on the sliding surface: w = Λ1 sat(x̃1/φ) with x̃1 = q1c - x̂1
+        (its equivalent value equals x̃2 there, Remark 5.4.1)."""
+        return self.injection(self.q1c - self.x1_hat)
+
+    # ------------------------------------------------------------------ memory (sampled-data check)
+    def state(self) -> np.ndarray:
+        return np.concatenate([self.x1_hat, self.x2_hat, self._prev, self.u_prev])
+
+    def set_state(self, z) -> None:
+        n = self.n
+        z = np.asarray(z, dtype=float)
+        self.x1_hat, self.x2_hat = z[:n].copy(), z[n:2 * n].copy()
+        self._prev = z[2 * n:6 * n].copy()
+        self.u_prev = z[6 * n:7 * n].copy()
+        self._init = True
