@@ -1,5 +1,20 @@
-"""Visualisation: matplotlib figures (and Meshcat, see the viz issue)."""
+"""Visualisation: matplotlib figures and Meshcat (live viewer and self-contained static HTML).
 
-from flexarm.viz.figures import result_figure, sweep_figure
+The Meshcat part (:mod:`flexarm.viz.meshcat_viz`) is imported on first use, so importing
+``flexarm.viz`` for figures does not pay for meshcat and Pinocchio's visualisers.
+"""
 
-__all__ = ["result_figure", "sweep_figure"]
+from flexarm.viz.figures import result_figure
+
+_MESHCAT = ("MeshcatView", "RecordingWindow", "animate", "default_viewer", "recording_viewer", "save_html", "show",
+            "start_server")
+
+__all__ = ["result_figure", *_MESHCAT]
+
+
+def __getattr__(name):
+    if name in _MESHCAT:
+        from flexarm.viz import meshcat_viz
+
+        return getattr(meshcat_viz, name)
+    raise AttributeError(f"module 'flexarm.viz' has no attribute {name!r}")

@@ -1,0 +1,377 @@
+"""Adaptive control with link and motor feedback, thesis chapter 3 ((3.3.1)-(3.3.3), Remark 3.3.1).
+
+Sign convention (derived; the print mixes two)
+----------------------------------------------
+The thesis prints e = q - q_d with q̇r = q̇d + Λe (3.2.2), which makes s = q̇r - q̇ = -ė + Λe an
+*unstable* surface, and then uses +K_D s (3.3.9), the plus-signed adaptation law of Remark 3.3.1 and the
+error dynamics (3.3.4), which all belong to the other convention. flexarm uses, for link and motor
+alike (q = [q1; q2], q_d = [q1d; q2d]):
+
+    e = q_d - q,   q̇r = q̇_d + Λ e,   s = q̇r - q̇ = ė + Λ e   (so ė = -Λe + s: s → 0 ⇒ e → 0).
+
+With Y_d P = M1 q̈r + C1 q̇r + G1 + D1 q̇r + K q_d (3.2.3) the model (3.2.1) reads
+M1 ṡ + C1 s + D1 s + K e = Y_d P - T, and the law
+
+    0 = Y_d1 P̂ + K_D1 s1                                          (3.3.1), solved as (3.3.9):
+        q2d = q1d + K̂s⁻¹ (Ỹ_d1 P̃̂ + K_D1 s1)
+    u = Y_d2 P̂ + K_D2 s2 + ε(s2, t)(s1ᵀ K_D1 s1),  ε = s2 / (‖s2‖ + λ1 e^(-λ2 t))   (3.3.2)
+    dP̂_u/dt = + M_pu⁻¹ Y_duᵀ s                                    (Remark 3.3.1)
+
+gives M1 ṡ + C1 s = -(D1 + K_D) s - K e - [0; ε (s1ᵀK_D1 s1)] + Y_d e_p, e_p = P - P̂ (3.3.4), and for
+V = ½ sᵀM1 s + ½ eᵀK e + ½ e_puᵀ M_pu e_pu (3.3.5), using sᵀ(Ṁ1 - 2C1)s = 0 and ė = s - Λe,
+
+    V̇ = -sᵀ(K_D + D1)s - eᵀKΛe - ‖s2‖²(s1ᵀK_D1 s1)/(‖s2‖ + λ1e^(-λ2t)) + e_puᵀ(Y_duᵀ s - M_pu dP̂_u/dt)
+
+so the *plus* sign of the adaptation law cancels the last bracket and V̇ ≤ 0 (the minus printed in (3.3.3)
+makes it +2 e_puᵀY_duᵀs and diverges). Both printed minus signs of (3.3.2) (on K_D2 s2 and on the ε
+term) are likewise plus signs here. eᵀKΛe = (e1 - e2)ᵀKs(Λe1 - Λe2) is ≥ 0 only if link and motor use
+the same Λ, so Λ is one per-joint gain for both (the thesis's Λ = 10 I). K is only semi-definite: V
+bounds s and e1 - e2, not e1 + e2.
+
+Parameters and the known/unknown split
+--------------------------------------
+P = [Ks | π_b, D | Jm, Dm] of :meth:`FlexibleJointArm.parameterization`; the link part uses the
+base-parameter Slotine-Li regressor (generic over any URDF). ``unknown`` names groups or parameters;
+the rest is taken from ``model`` (Remark 3.3.1). For ``thesis.one_link()`` with
+``unknown=("stiffness", "link")`` P_u = [Ks1, ZZ1, D1] = [Ks, J1, D1] of section 3.5.
+
+The adaptation ODE is integrated at the sample rate by the exact integral of its zero-order-held rate
+(forward Euler): P̂(k+1) = P̂(k) + T M_pu⁻¹ Y_du(k)ᵀ s(k). K̂s is kept above ``ks_floor`` × K̂s(0)
+(projection; inactive in every thesis case).
+
+q̇2d, q̈2d
+---------
+``derivatives="digital"``: backward differences at the sample rate (what the thesis did, 3.5); they are
+zero at the first sample and need two samples to fill (V may step up there). On the flexible panda the
+second difference feeding Jm q̈2d back is not stable at 1 ms (it is at 0.5 ms).
+``derivatives="analytic"``: the chain rule along the link motion predicted by ``jet_model`` (default
+``model``): q̈1, q⃛1 from :func:`link_jet`, Ỹ_d1, s1 and their derivatives from :func:`derivatives_along`,
+the estimates' derivatives from the adaptation law itself (dπ̂ = Γ Ỹᵀs1, d²π̂ = Γ(Ẏᵀs1 + Ỹᵀṡ1)). K̂s
+is adapted with s2, which contains q̇2d: the loop q̇2d ↔ dK̂s/dt is linear per joint and is solved
+exactly, ẇ = (τ̇ + γ_k w² σ)/(K̂s + γ_k w²) with w = q2d - q1d; d²K̂s needs ṡ2, predicted from the motor
+equation under this law (where q̈2d cancels). Note the thesis's Remark 3.3.2 glosses over the fact that
+q̈1 and q⃛1 are functions of the *unknown* parameters: the analytic law is exact only with a correct
+``jet_model``; with the digital one it converges to the continuous law as T → 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from flexarm.control._common import (
+    BackwardDifference,
+    Law,
+    derivatives_along,
+    desired_motor_trajectory,
+    gain,
+    link_jet,
+)
+from flexarm.errors import ConfigError
+from flexarm.signals import ReferenceSample
+
+DERIVATIVE_MODES = ("digital", "analytic")
+
+
+# ----------------------------------------------------------------------------- helpers shared with robust.py
+def advance(ref: ReferenceSample, dt: float) -> ReferenceSample:
+    """The reference at t + dt by its Taylor expansion to the 4th derivative (exact for the needed
+    orders: derivatives_along differentiates q̈r1 at most twice, which needs q1d⁽⁴⁾)."""
+    if dt == 0.0:
+        return ref
+    q = ref.q + dt * (ref.dq + dt / 2 * (ref.ddq + dt / 3 * (ref.d3q + dt / 4 * ref.d4q)))
+    dq = ref.dq + dt * (ref.ddq + dt / 2 * (ref.d3q + dt / 3 * ref.d4q))
+    ddq = ref.ddq + dt * (ref.d3q + dt / 2 * ref.d4q)
+    return ReferenceSample(ref.t + dt, q, dq, ddq, ref.d3q + dt * ref.d4q, ref.d4q)
+
+
+def check_sample_time(sample_time) -> float:
+    if not (isinstance(sample_time, (int, float)) and np.isfinite(sample_time) and sample_time > 0):
+        raise ConfigError(f"sample_time must be a finite number > 0 [s], got {sample_time!r}")
+    return float(sample_time)
+
+
+def check_mode(derivatives: str) -> str:
+    if derivatives not in DERIVATIVE_MODES:
+        raise ConfigError(f"derivatives must be one of {DERIVATIVE_MODES}, got {derivatives!r}")
+    return derivatives
+
+
+def check_same_arm(model, other, label: str) -> None:
+    if other is None:
+        return
+    if other.n != model.n or tuple(other.arm.joint_names) != tuple(model.arm.joint_names):
+        raise ConfigError(f"{label} must have the same joints as model ({list(model.arm.joint_names)}), "
+                          f"got {list(other.arm.joint_names)}")
+
+
+def parameter_vector(value, names: tuple[str, ...], label: str, *, default=None, positive: bool = False,
+                     allow_negative: bool = False) -> np.ndarray:
+    """A per-parameter vector over ``names`` from a scalar, an (a,) array, a diagonal (a, a) matrix, or a
+    mapping name -> value (unnamed entries keep ``default``). Validated: finite, >= 0 unless
+    ``allow_negative``, > 0 if ``positive``."""
+    a = len(names)
+    if isinstance(value, Mapping):
+        out = np.array(default if default is not None else np.zeros(a), dtype=float).copy()
+        bad = [k for k in value if k not in names]
+        if bad:
+            raise ConfigError(f"{label} names {bad}, which are not among the parameters it applies to: {list(names)}")
+        for k, v in value.items():
+            out[names.index(k)] = float(v)
+    else:
+        arr = np.asarray(value, dtype=float)
+        if arr.ndim == 2:
+            if arr.shape != (a, a):
+                raise ConfigError(f"{label} has shape {arr.shape}, expected a scalar, ({a},) or a diagonal ({a}, {a})")
+            if np.any(arr - np.diag(np.diag(arr))):
+                raise ConfigError(f"{label} must be diagonal when given as a matrix")
+            arr = np.diag(arr).copy()
+        elif arr.ndim == 0:
+            arr = np.full(a, float(arr))
+        if arr.shape != (a,):
+            raise ConfigError(f"{label} has shape {np.shape(value)}, expected a scalar, ({a},), a diagonal "
+                              f"({a}, {a}) or a mapping over {list(names)}")
+        out = arr.copy()
+    for name, v in zip(names, out, strict=True):
+        if not np.isfinite(v) or (v <= 0 if positive else (v < 0 and not allow_negative)):
+            need = "> 0" if positive else (">= 0" if not allow_negative else "finite")
+            raise ConfigError(f"{label} of parameter {name!r} is {v}; it must be finite and {need}")
+    return out
+
+
+def unknown_indices(param, unknown, label: str = "unknown") -> np.ndarray:
+    if isinstance(unknown, str):
+        unknown = (unknown,)
+    try:
+        _, unk = param.split(tuple(unknown))
+    except ConfigError as exc:
+        raise ConfigError(f"{label}: {exc}") from None
+    return unk
+
+
+# ----------------------------------------------------------------------------- the law
+class AdaptiveController(Law):
+    """Adaptive law of chapter 3 with link and motor feedback (see the module docstring for the signs).
+
+    Parameters
+    ----------
+    model : FlexibleJointArm
+        Structure (URDF) and the *known* parameters (Remark 3.3.1); also the default initial estimate.
+    sample_time : float
+        Control period T [s] (adaptation integration, digital differentiation). Must match
+        :func:`flexarm.simulate`'s ``sample_time`` (checked at run time).
+    lam : float or (n,)
+        Λ > 0 [1/s], one per joint for link and motor (thesis 3.5: 10).
+    kd1, kd2 : float or (n,)
+        K_D1, K_D2 > 0 [N m s/rad] (thesis 3.5: K_D = 40 I).
+    unknown : iterable of str
+        Groups ('stiffness', 'link', 'motor') or parameter names ('Ks1', 'ZZ1', 'D1', ...) estimated.
+    adaptation_gain : scalar, (a,), diagonal (a, a) or mapping name -> gain
+        M_pu⁻¹ (the thesis's M, M_p, M_u⁻¹, M_pu⁻¹ are this one matrix), >= 0; 0 switches adaptation
+        off for that parameter (experiments 3.1, 3.2). Thesis 3.5: diag(0.5, 0.3, 0.3) for [Ks, J1, D1].
+    initial_estimate : (a,) or mapping name -> value, optional
+        P̂_u(0) (thesis 3.2/3.3: Ks1 = 25000, ZZ1 = 0, D1 = 0); default the model's values. K̂s(0) > 0.
+    lambda1, lambda2 : float, optional
+        λ1 > 0, λ2 >= 0 of the ε(s2, t)(s1ᵀK_D1 s1) term; ``lambda1=None`` (default) leaves it out
+        (Remark 3.3.3).
+    derivatives : "digital" or "analytic"
+        How q̇2d and q̈2d are obtained (module docstring).
+    jet_model : FlexibleJointArm, optional
+        Model predicting q̈1, q⃛1 (and the spring torque) in the analytic mode; default ``model``.
+    truth : FlexibleJointArm, optional
+        The plant, used **only** to evaluate the Lyapunov function (3.3.5) for the log; without it
+        ``V`` is evaluated with ``model`` in place of the plant and without the e_p term.
+    ks_floor : float
+        K̂s is projected onto [ks_floor K̂s(0), ∞), 0 < ks_floor < 1.
+
+    Logged internals: ``V`` (3.3.5) and its parts ``V_s``, ``V_e``, ``V_p``; ``P_hat`` (the unknown
+    entries, names in :attr:`unknown_names`), ``Ks_hat``, ``q2d``, ``dq2d``, ``ddq2d``, ``s1``, ``s2``.
+    """
+
+    measures = frozenset({"q1", "v1", "q2", "v2"})
+
+    def __init__(self, model, *, sample_time: float, lam=10.0, kd1=40.0, kd2=40.0,
+                 unknown=("stiffness", "link"), adaptation_gain=0.0, initial_estimate=None,
+                 lambda1: float | None = None, lambda2: float = 0.0, derivatives: str = "digital",
+                 jet_model=None, truth=None, ks_floor: float = 0.05):
+        self.model = model
+        self.T = check_sample_time(sample_time)
+        self.lam = gain(lam, model, "lam")
+        self.kd1 = gain(kd1, model, "kd1")
+        self.kd2 = gain(kd2, model, "kd2")
+        self.mode = check_mode(derivatives)
+        check_same_arm(model, jet_model, "jet_model")
+        check_same_arm(model, truth, "truth")
+        self.jet_model = model if jet_model is None else jet_model
+        self.truth = truth
+        if lambda1 is not None:
+            if not (np.isfinite(lambda1) and lambda1 > 0):
+                raise ConfigError(f"lambda1 must be finite and > 0, got {lambda1}")
+            if not (np.isfinite(lambda2) and lambda2 >= 0):
+                raise ConfigError(f"lambda2 must be finite and >= 0, got {lambda2}")
+        self.lambda1, self.lambda2 = lambda1, float(lambda2)
+        if not 0 < ks_floor < 1:
+            raise ConfigError(f"ks_floor must lie in (0, 1), got {ks_floor}")
+
+        self.param = model.parameterization()
+        n, size = model.n, self.param.size
+        self.unk = unknown_indices(self.param, unknown)
+        self.unknown_names = tuple(self.param.names[i] for i in self.unk)
+        groups = np.array(self.param.groups)
+        self.i_ks = np.flatnonzero(groups == "stiffness")
+        self.i_link = np.flatnonzero(groups == "link")
+        self.i_motor = np.flatnonzero(groups == "motor")
+        g_u = parameter_vector(adaptation_gain, self.unknown_names, "adaptation_gain")
+        self.gain_full = np.zeros(size)
+        self.gain_full[self.unk] = g_u
+        p0 = self.param.values.copy()
+        if initial_estimate is not None:
+            p0[self.unk] = parameter_vector(initial_estimate, self.unknown_names, "initial_estimate",
+                                            default=p0[self.unk], allow_negative=True)
+        if np.any(p0[self.i_ks] <= 0):
+            raise ConfigError(f"the initial stiffness estimate must be > 0, got {p0[self.i_ks]}")
+        self.p_init = p0
+        self.ks_min = ks_floor * p0[self.i_ks]
+        if self.mode == "analytic" and np.any(p0[self.i_motor][:n] <= 0):
+            raise ConfigError("the analytic mode needs a positive rotor inertia estimate (it predicts ṡ2)")
+        # truth side of V (3.3.5): true P for e_p, only entries with a positive gain carry a V_p term
+        self.p_true = None if truth is None else self.param.values_of(truth)
+        self.reset(0.0, None, None)
+
+    # ------------------------------------------------------------------ protocol
+    def reset(self, t0, y, ref) -> None:
+        self.t0 = float(t0)
+        self.t_prev: float | None = None
+        self.p_hat = self.p_init.copy()
+        self.d1 = BackwardDifference(self.T, self.model.n)
+        self.d2 = BackwardDifference(self.T, self.model.n)
+        self._log: dict[str, np.ndarray] = {}
+
+    def state(self) -> np.ndarray:
+        parts = [self.p_hat[self.unk]]
+        if self.mode == "digital":
+            parts += [self.d1.state(), self.d2.state()]
+        return np.concatenate(parts)
+
+    def set_state(self, z) -> None:
+        z = np.asarray(z, dtype=float)
+        a, n = self.unk.size, self.model.n
+        self.p_hat[self.unk] = z[:a]
+        if self.mode == "digital":
+            self.d1.set_state(z[a:a + n])
+            self.d2.set_state(z[a + n:a + 2 * n])
+
+    def internals(self):
+        return self._log
+
+    # ------------------------------------------------------------------ pieces
+    def _check_time(self, t: float) -> None:
+        if self.t_prev is not None:
+            dt = t - self.t_prev
+            if dt > 0 and abs(dt - self.T) > 1e-6 * self.T:
+                raise ConfigError(f"{type(self).__name__} was built for sample_time = {self.T} s but is called "
+                                  f"every {dt:.6g} s: pass the simulator's sample_time")
+        self.t_prev = t
+
+    def _eps_term(self, t: float, s1, s2) -> np.ndarray:
+        if self.lambda1 is None:
+            return np.zeros_like(s2)
+        return s2 / (np.linalg.norm(s2) + self.lambda1 * np.exp(-self.lambda2 * (t - self.t0))) \
+            * float(s1 @ (self.kd1 * s1))
+
+    def _link_terms(self, ref, q1, v1):
+        """(Ỹ_d1 (n, r1), s1) at (ref, q1, v1): Ỹ_d1 = [Y_b(q1, q̇1, q̈r1, q̇r1) | diag(q̇r1)]."""
+        vr1 = ref.dq + self.lam * (ref.q - q1)
+        ar1 = ref.ddq + self.lam * (ref.dq - v1)
+        return self.model.link_regressor(q1, v1, ar1, vr1), vr1 - v1
+
+    # ------------------------------------------------------------------ the law
+    def __call__(self, t, y, ref):
+        self._check_time(t)
+        n, lam = self.model.n, self.lam
+        q1, v1, q2, v2 = y.q1, y.v1, y.q2, y.v2
+        p = self.p_hat
+        ks, pl = p[self.i_ks], p[self.i_link]
+        jm, dm = p[self.i_motor][:n], p[self.i_motor][n:]
+        gk, gl = self.gain_full[self.i_ks], self.gain_full[self.i_link]
+
+        if self.mode == "digital":
+            Y, s1 = self._link_terms(ref, q1, v1)
+            tau = Y @ pl + self.kd1 * s1
+            q2d = ref.q + tau / ks
+            dq2d = self.d1(q2d)
+            ddq2d = self.d2(dq2d)
+            s2 = dq2d + lam * (q2d - q2) - v2
+            E = self._eps_term(t, s1, s2)
+        else:
+            jmod = self.jet_model
+            a1, j1 = link_jet(jmod, q1, v1, q2, v2)
+            r1 = pl.size
+
+            def fn(dt, q1t, v1t):
+                Yt, s1t = self._link_terms(advance(ref, dt), q1t, v1t)
+                return np.concatenate([Yt.ravel(), s1t])
+
+            F, dF, ddF = derivatives_along(fn, q1, v1, a1, j1)
+            Y_size = n * r1
+            Y, dY, ddY = (f[:Y_size].reshape(n, r1) for f in (F, dF, ddF))
+            s1, ds1, dds1 = F[Y_size:], dF[Y_size:], ddF[Y_size:]
+            dpl = gl * (Y.T @ s1)
+            ddpl = gl * (dY.T @ s1 + Y.T @ ds1)
+            tau = Y @ pl + self.kd1 * s1
+            dtau = dY @ pl + Y @ dpl + self.kd1 * ds1
+            ddtau = ddY @ pl + 2 * dY @ dpl + Y @ ddpl + self.kd1 * dds1
+            w = tau / ks
+            sigma = s1 - ref.dq - lam * (ref.q + w - q2) + v2        # s1 - s2 = sigma - ẇ
+            dw = (dtau + gk * w**2 * sigma) / (ks + gk * w**2)
+            dks = -gk * w * (sigma - dw)                               # dK̂s = Γk (q1d - q2d)(s1 - s2)
+            s2 = ref.dq + dw + lam * (ref.q + w - q2) - v2
+            E = self._eps_term(t, s1, s2)
+            ds2 = (-(dm + self.kd2) * s2 - E - ks * w + jmod.stiffness * (q2 - q1)) / jm
+            ddks = -gk * (dw * (s1 - s2) + w * (ds1 - ds2))
+            mt = desired_motor_trajectory(ref, tau, dtau, ddtau, ks, dks, ddks)
+            q2d, dq2d, ddq2d = mt.q, mt.dq, mt.ddq
+
+        vr2 = dq2d + lam * (q2d - q2)
+        ar2 = ddq2d + lam * (dq2d - v2)
+        u = jm * ar2 + dm * vr2 + ks * (q2d - ref.q) + self.kd2 * s2 + E
+
+        # Y_dᵀ s of (3.2.3), stacked [stiffness | link | motor]
+        # (elementwise forms of stiffness_regressor(q1d, q2d)ᵀ(s1 - s2) and motor_regressor(vr2, ar2)ᵀ s2;
+        # tests check the stack against FlexibleJointArm.mixed_regressor via desired_regressor())
+        rate = np.concatenate([(ref.q - q2d) * (s1 - s2), Y.T @ s1, ar2 * s2, vr2 * s2])
+        self._log = self._lyapunov(t, q1, q2, ref.q, q2d, s1, s2)
+        self._log.update(P_hat=p[self.unk].copy(), Ks_hat=ks.copy(), q2d=q2d, dq2d=dq2d, ddq2d=ddq2d, s1=s1, s2=s2)
+        # adaptation: exact integral of the held rate over one sample (forward Euler), K̂s projected
+        self.p_hat = p + self.T * self.gain_full * rate
+        self.p_hat[self.i_ks] = np.maximum(self.p_hat[self.i_ks], self.ks_min)
+        return u
+
+    # ------------------------------------------------------------------ Lyapunov function (3.3.5)
+    def _lyapunov(self, t, q1, q2, q1d, q2d, s1, s2) -> dict:
+        plant = self.truth if self.truth is not None else self.model
+        Ks = plant.stiffness
+        de = (q1d - q1) - (q2d - q2)                                  # e1 - e2: eᵀKe = (e1-e2)ᵀKs(e1-e2)
+        Vs = 0.5 * float(s1 @ plant.link_arm(t).M(q1) @ s1 + s2 @ (plant.rotor_inertia * s2))
+        Ve = 0.5 * float(de @ (Ks * de))
+        Vp = 0.0
+        if self.p_true is not None:
+            g = self.gain_full[self.unk]
+            ep = (self.p_true - self.p_hat)[self.unk]
+            on = g > 0
+            Vp = 0.5 * float(np.sum(ep[on] ** 2 / g[on]))
+        return {"V": np.array(Vs + Ve + Vp), "V_s": np.array(Vs), "V_e": np.array(Ve), "V_p": np.array(Vp)}
+
+    def desired_regressor(self, t, y, ref):
+        """The stacked Y_d (2n, size) of (3.2.3) that the law used at its last call (for checks):
+        built from the logged q2d, q̇2d, q̈2d with :meth:`FlexibleJointArm.mixed_regressor`."""
+        lg = self._log
+        q1, v1, q2, v2 = y.q1, y.v1, y.q2, y.v2
+        vr1 = ref.dq + self.lam * (ref.q - q1)
+        ar1 = ref.ddq + self.lam * (ref.dq - v1)
+        vr2 = lg["dq2d"] + self.lam * (lg["q2d"] - q2)
+        ar2 = lg["ddq2d"] + self.lam * (lg["dq2d"] - v2)
+        return self.model.mixed_regressor(np.concatenate([q1, q2]), np.concatenate([v1, v2]),
+                                          np.concatenate([ar1, ar2]), np.concatenate([vr1, vr2]),
+                                          np.concatenate([ref.q, lg["q2d"]]))
