@@ -101,12 +101,13 @@ def cmd_run(args) -> int:
             fig = res.plot(folder / "plots.png")
             plt.close(fig)
         if not args.no_html:
+            from flexarm.errors import FlexarmError
+            from flexarm.viz import save_html
+
             try:
-                from flexarm.viz import save_html
-            except ImportError:
-                pass
-            else:
-                save_html(res, folder / "run.html")
+                save_html(res, folder / "run.html", plant=sc.plant)
+            except FlexarmError as exc:
+                print(f"{sc.name}: no Meshcat HTML ({exc})", file=sys.stderr)
     if args.json:
         print(json.dumps({name: m for name, m in rows}, indent=2))
     else:
