@@ -151,10 +151,10 @@ class RigidArm:
 
     # ----------------------------------------------------------------- construction helpers
     def _damping(self, damping) -> np.ndarray:
-        if damping is None:
-            return np.array(self.model.damping, dtype=float)
+        if damping is None:  # the model's (URDF) damping is checked too: a model may come from outside load()
+            damping = np.array(self.model.damping, dtype=float)
         d = np.broadcast_to(np.asarray(damping, dtype=float), self._shape).copy() if np.ndim(damping) == 0 \
-            else np.asarray(damping, dtype=float)
+            else np.array(damping, dtype=float)  # a copy: the caller's array must not alias the arm's D
         if d.shape != self._shape:
             raise ConfigError(f"damping has shape {d.shape}, expected ({self.n},) or a scalar")
         for i, val in enumerate(d):
@@ -179,6 +179,8 @@ class RigidArm:
         rng = np.random.default_rng(12345)
         for q in (self.neutral(), self.random_configuration(rng)):
             M = self.M(q)
+            if not np.all(np.isfinite(M)):  # np.linalg.cholesky does not raise on NaN
+                raise ConfigError(f"{self.name}: M(q) is not finite: the model's inertial parameters are not finite")
             try:
                 np.linalg.cholesky(M)
             except np.linalg.LinAlgError:
@@ -304,13 +306,14 @@ class RigidArm:
         """
         qp, v, a = self.config(q), self.check(v, "v"), self.check(a, "a")
         reg = pin.computeJointTorqueRegressor
+        shape = (self.n, self.pi.size)  # eigenpy returns a 1-row matrix as a 1-D array: keep (n, p) for n = 1
         if v_ref is None:
-            return reg(self.model, self.data, qp, v, a).copy()
+            return reg(self.model, self.data, qp, v, a).reshape(shape).copy()
         v_ref = self.check(v_ref, "v_ref")
         zero = np.zeros(self.n)
-        Y = reg(self.model, self.data, qp, zero, a).copy()
-        Yp = reg(self.model, self.data, qp, v + v_ref, zero).copy()
-        Y += 0.25 * (Yp - reg(self.model, self.data, qp, v - v_ref, zero))
+        Y = reg(self.model, self.data, qp, zero, a).reshape(shape).copy()
+        Yp = reg(self.model, self.data, qp, v + v_ref, zero).reshape(shape).copy()
+        Y += 0.25 * (Yp - reg(self.model, self.data, qp, v - v_ref, zero).reshape(shape))
         return Y
 
     def base_parameters(self, *, drop_zero: bool = False, structural_zeros: Sequence[str] = (),
@@ -347,7 +350,7 @@ class RigidArm:
         """Frame Jacobian in LOCAL_WORLD_ALIGNED, shape (6, n): rows 0:3 linear, 3:6 angular velocity."""
         fid = self._ee if frame is None else self._frame_id(frame)
         return pin.computeFrameJacobian(self.model, self.data, self.config(q), fid,
-                                        pin.LOCAL_WORLD_ALIGNED).copy()
+                                        pin.LOCAL_WORLD_ALIGNED).reshape(6, self.n).copy()  # (6,) when n = 1
 
     # ----------------------------------------------------------------- geometry (lazy)
     @functools.cached_property
@@ -381,8 +384,15 @@ class RigidArm:
             block = pi[10 * (j - 1): 10 * j]
             if block[0] < 0:
                 raise ConfigError(f"body of joint {self.joint_names[j - 1]!r}: mass {block[0]} kg is negative")
-            inertia = pin.Inertia.FromDynamicParameters(block)
-            if block[0] > 0 and np.linalg.eigvalsh(inertia.inertia).min() < -1e-9 * max(abs(block).max(), 1.0):
+            if block[0] == 0:  # FromDynamicParameters divides by the mass (NaN COM): keep the rotational part
+                if np.any(block[1:4] != 0):
+                    raise ConfigError(f"body of joint {self.joint_names[j - 1]!r}: mass 0 kg with a non-zero "
+                                      f"first moment {block[1:4]}")
+                xx, xy, yy, xz, yz, zz = block[4:]
+                inertia = pin.Inertia(0.0, np.zeros(3), np.array([[xx, xy, xz], [xy, yy, yz], [xz, yz, zz]]))
+            else:
+                inertia = pin.Inertia.FromDynamicParameters(block)
+            if np.linalg.eigvalsh(inertia.inertia).min() < -1e-9 * max(abs(block).max(), 1.0):
                 raise ConfigError(f"body of joint {self.joint_names[j - 1]!r}: rotational inertia is not PSD")
             model.inertias[j] = inertia
         return self._derived(model, name)

@@ -1,0 +1,24 @@
+"""Shared fixtures: every named arm is loaded at most once per test session.
+
+The cached arms are shared by all tests: a test must not mutate them (use ``arm.copy()`` or build a new
+``RigidArm(arm.model, ...)`` instead).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import pytest
+
+import flexarm as fa
+
+
+@functools.cache
+def _load(name: str) -> fa.RigidArm:
+    return fa.load(name)
+
+
+@pytest.fixture(scope="session")
+def get_arm():
+    """``get_arm(name)`` -> the session's cached ``fa.load(name)``."""
+    return _load
