@@ -17,7 +17,9 @@ Coordinates: ``q`` is always the vector of joint coordinates, shape ``(n,)`` wit
 builds that Pinocchio configuration internally and every method takes plain angles.
 
 Shapes are checked on every call (cheaply); finiteness is checked where data enters flexarm
-(constructors, the simulator), not on every dynamics call.
+(constructors, the simulator), not on every dynamics call. Pinocchio 4's bindings return fresh
+arrays (not views of ``data``), so the results are not copied again (tests/test_dynamics.py checks
+that they stay independent).
 """
 
 from __future__ import annotations
@@ -259,19 +261,19 @@ class RigidArm:
     # ----------------------------------------------------------------- dynamics
     def M(self, q) -> np.ndarray:
         """Joint-space inertia matrix M(q), shape (n, n), symmetric positive definite [kg m²]."""
-        return pin.crba(self.model, self.data, self.config(q)).copy()
+        return pin.crba(self.model, self.data, self.config(q))
 
     def C(self, q, v) -> np.ndarray:
         """Coriolis/centrifugal matrix C(q, q̇) of (2.3.1) (Christoffel form), shape (n, n)."""
-        return pin.computeCoriolisMatrix(self.model, self.data, self.config(q), self.check(v, "v")).copy()
+        return pin.computeCoriolisMatrix(self.model, self.data, self.config(q), self.check(v, "v"))
 
     def G(self, q) -> np.ndarray:
         """Generalised gravity G(q), shape (n,) [N m]."""
-        return pin.computeGeneralizedGravity(self.model, self.data, self.config(q)).copy()
+        return pin.computeGeneralizedGravity(self.model, self.data, self.config(q))
 
     def nle(self, q, v) -> np.ndarray:
         """C(q, q̇) q̇ + G(q), shape (n,) [N m]."""
-        return pin.nonLinearEffects(self.model, self.data, self.config(q), self.check(v, "v")).copy()
+        return pin.nonLinearEffects(self.model, self.data, self.config(q), self.check(v, "v"))
 
     def inverse_dynamics(self, q, v, a, damping=None) -> np.ndarray:
         """τ = M a + C(q, v) v + G + D v, shape (n,) [N m] (RNEA plus link damping; ``damping``
@@ -284,7 +286,7 @@ class RigidArm:
         """q̈ from M q̈ + C v + G + D v = τ (ABA, no explicit inverse), shape (n,) [rad/s²]."""
         v = self.check(v, "v")
         D = self.damping if damping is None else damping
-        return pin.aba(self.model, self.data, self.config(q), v, self.check(tau, "tau") - D * v).copy()
+        return pin.aba(self.model, self.data, self.config(q), v, self.check(tau, "tau") - D * v)
 
     def kinetic_energy(self, q, v) -> float:
         """½ q̇ᵀ M(q) q̇ [J]."""
@@ -308,11 +310,11 @@ class RigidArm:
         reg = pin.computeJointTorqueRegressor
         shape = (self.n, self.pi.size)  # eigenpy returns a 1-row matrix as a 1-D array: keep (n, p) for n = 1
         if v_ref is None:
-            return reg(self.model, self.data, qp, v, a).reshape(shape).copy()
+            return reg(self.model, self.data, qp, v, a).reshape(shape)
         v_ref = self.check(v_ref, "v_ref")
         zero = np.zeros(self.n)
-        Y = reg(self.model, self.data, qp, zero, a).reshape(shape).copy()
-        Yp = reg(self.model, self.data, qp, v + v_ref, zero).reshape(shape).copy()
+        Y = reg(self.model, self.data, qp, zero, a).reshape(shape)
+        Yp = reg(self.model, self.data, qp, v + v_ref, zero).reshape(shape)
         Y += 0.25 * (Yp - reg(self.model, self.data, qp, v - v_ref, zero).reshape(shape))
         return Y
 
@@ -350,7 +352,7 @@ class RigidArm:
         """Frame Jacobian in LOCAL_WORLD_ALIGNED, shape (6, n): rows 0:3 linear, 3:6 angular velocity."""
         fid = self._ee if frame is None else self._frame_id(frame)
         return pin.computeFrameJacobian(self.model, self.data, self.config(q), fid,
-                                        pin.LOCAL_WORLD_ALIGNED).reshape(6, self.n).copy()  # (6,) when n = 1
+                                        pin.LOCAL_WORLD_ALIGNED).reshape(6, self.n)  # (6,) when n = 1
 
     # ----------------------------------------------------------------- geometry (lazy)
     @functools.cached_property
