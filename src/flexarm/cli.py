@@ -18,6 +18,17 @@ import numpy as np
 DEFAULT_RUN = ("ch5.square_pd", "ch5.square_computed_torque")
 
 
+def _positive_seconds(text: str) -> float:
+    """argparse type: a finite time > 0 [s] (0 would otherwise read as "not given")."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not np.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a finite time > 0 [s], got {text}")
+    return value
+
+
 def _table(rows: list[tuple[str, dict]]) -> str:
     head = f"{'scenario':32s} {'status':9s} {'max e [deg]':>20s} {'rms e [deg]':>20s} {'max cart [m]':>12s} " \
            f"{'max |u| [Nm]':>20s}"
@@ -188,8 +199,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--robot", help="custom run: robot name (scara2, one_link, panda, ur5, ...)")
     r.add_argument("--controller", help="custom run: law (see `flexarm controllers`)")
     r.add_argument("--trajectory", choices=("square", "square_smooth", "move"), help="custom run: reference")
-    r.add_argument("--duration", type=float, help="simulated time [s]")
-    r.add_argument("--sample-time", type=float, help="control period [s]")
+    r.add_argument("--duration", type=_positive_seconds, help="simulated time [s]")
+    r.add_argument("--sample-time", type=_positive_seconds, help="control period [s]")
     r.add_argument("--noise", type=float, help="white noise std on the motor velocity q̇2 [rad/s]")
     r.add_argument("--filter", action="store_true", help="3rd-order Butterworth at 0.3 Nyquist on q̇2 (5.7)")
     r.add_argument("--out", default="runs", help="output folder (default: runs/)")

@@ -165,9 +165,7 @@ def save_table(table, path: str | os.PathLike) -> Path:
     os.close(fd)
     try:
         table.to_csv(tmp, index=False)
-        from flexarm.sim.result import _umask
-
-        os.chmod(tmp, 0o666 & ~_umask())
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -74,7 +74,10 @@ class ClosedLoop:
         self.substeps = int(substeps) if substeps else max(1, int(np.ceil(self.T * self.fastest / RK4_STEP_FACTOR)))
         self.limit = None
         if torque_limit is not None:
-            lim = np.broadcast_to(np.asarray(torque_limit, dtype=float), (n,)).copy()
+            lim = np.asarray(torque_limit, dtype=float)
+            if lim.shape not in ((), (n,)):
+                raise ConfigError(f"torque_limit must be a scalar or ({n},), got shape {lim.shape}")
+            lim = np.broadcast_to(lim, (n,)).copy()
             if not np.all(np.isfinite(lim)) or np.any(lim <= 0):
                 raise ConfigError(f"torque_limit must be finite and > 0 per joint, got {torque_limit!r}")
             self.limit = lim
@@ -109,9 +112,13 @@ class ClosedLoop:
         """The plant state at t_{k+1} from x at t_k with u held."""
         t, T = k * self.T, self.T
         if self.method == "reference":
-            sol = solve_ivp(lambda tt, z: self.plant.dynamics(z, u, tt, self.disturbances), (t, t + T), x,
-                            method="DOP853", rtol=1e-10, atol=1e-12)
-            return sol.y[:, -1]
+            f = lambda tt, z: self.plant.dynamics(z, u, tt, self.disturbances)  # noqa: E731
+            # A non-finite derivative at t_k makes DOP853's first step NaN and it never returns; a failed
+            # solve stops early at some t < t_k + T. Both are divergence: report a non-finite state.
+            if not np.all(np.isfinite(f(t, x))):
+                return np.full_like(x, np.nan)
+            sol = solve_ivp(f, (t, t + T), x, method="DOP853", rtol=1e-10, atol=1e-12)
+            return sol.y[:, -1] if sol.success else np.full_like(x, np.nan)
         return rk4(self.f, t, x, u, T / self.substeps, self.substeps)
 
     # --- memory of the loop, as one vector (for the sampled-data stability check)

@@ -80,7 +80,8 @@ class Result:
 
         Keys: ``max_link_error_deg``, ``rms_link_error_deg`` (per-joint lists), ``max_cartesian_error_m``,
         ``max_abs_u`` (per joint, N m), ``rms_du`` (RMS sample-to-sample torque change, per joint, N m),
-        ``max_deflection_deg`` (max |q1 - q2|), and, where the law logged estimates ``q1_hat``/``v1_hat``,
+        ``max_deflection_deg`` (max |q1 - q2|), and, where the law logged estimates ``q1_hat``/``v1_hat``
+        (else where an observer's ``observer.q1_hat``/``observer.v1_hat`` were logged),
         ``max_observer_q1_error_deg`` and ``max_observer_v1_error``. Also ``status`` and ``duration``.
         """
         m = self.window(t_from, t_to)
@@ -100,11 +101,14 @@ class Result:
         }
         if self.ee is not None and self.ee_ref is not None:
             out["max_cartesian_error_m"] = float(np.linalg.norm(self.ee[m] - self.ee_ref[m], axis=1).max())
-        if "q1_hat" in self.internals:
+        # estimates logged by the law itself, else those of an observer run beside it (simulate(observer=...))
+        q1_hat = next((k for k in ("q1_hat", "observer.q1_hat") if k in self.internals), None)
+        v1_hat = next((k for k in ("v1_hat", "observer.v1_hat") if k in self.internals), None)
+        if q1_hat is not None:
             out["max_observer_q1_error_deg"] = np.degrees(
-                np.abs(self.internals["q1_hat"][m] - self.q1[m]).max(axis=0)).tolist()
-        if "v1_hat" in self.internals:
-            out["max_observer_v1_error"] = np.abs(self.internals["v1_hat"][m] - self.v1[m]).max(axis=0).tolist()
+                np.abs(self.internals[q1_hat][m] - self.q1[m]).max(axis=0)).tolist()
+        if v1_hat is not None:
+            out["max_observer_v1_error"] = np.abs(self.internals[v1_hat][m] - self.v1[m]).max(axis=0).tolist()
         return out
 
     # ----------------------------------------------------------------- files
@@ -131,6 +135,7 @@ class Result:
                 fh.write(buf.getvalue())
                 fh.flush()
                 os.fsync(fh.fileno())
+            os.chmod(tmp, 0o644)  # mkstemp creates 0600; a saved result is an ordinary readable file
             os.replace(tmp, path)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)

@@ -109,6 +109,13 @@ class Sensors:
         return SensorChain(self, plant, sample_time)
 
 
+def _per_joint(label: str, value, n: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape not in ((), (n,)):
+        raise ConfigError(f"{label} must be a scalar or ({n},) for this {n}-joint plant, got shape {arr.shape}")
+    return np.broadcast_to(arr, (n,)).copy()
+
+
 class SensorChain:
     """Running state of :class:`Sensors` during one simulation."""
 
@@ -116,12 +123,12 @@ class SensorChain:
         n = plant.n
         self.spec, self.T, self.n = spec, sample_time, n
         self.rng = np.random.default_rng(spec.seed)
-        self.std = {k: np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy() for k, v in spec.noise.items()}
+        self.std = {k: _per_joint(f"noise[{k!r}]", v, n) for k, v in spec.noise.items()}
         if spec.motor_side and "v2" in self.std:
             if plant.gear_ratio is None:
                 raise ConfigError("motor_side noise needs the plant's gear_ratio")
             self.std["v2"] = self.std["v2"] / plant.gear_ratio
-        self.bias = {k: np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy() for k, v in spec.bias.items()}
+        self.bias = {k: _per_joint(f"bias[{k!r}]", v, n) for k, v in spec.bias.items()}
         self.q2_step = None
         if spec.motor_encoder_counts:
             if plant.gear_ratio is None:
