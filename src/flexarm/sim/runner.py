@@ -162,6 +162,9 @@ def _log_items(controller, est):
 
 
 def _divergence(z: np.ndarray, bound: float) -> int | None:
+    """Index of the first non-finite or runaway entry of z, or None (fast path: one max; NaN fails it)."""
+    if np.abs(z).max() < bound:
+        return None
     ok = np.isfinite(z) & (np.abs(z) < bound)
     if ok.all():
         return None
