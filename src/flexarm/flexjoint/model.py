@@ -40,11 +40,11 @@ def per_joint(value, n: int, name: str, joint_names, *, positive: bool, allow_no
             return None
         raise ConfigError(f"{name} is required")
     try:
-        arr = np.asarray(value, dtype=float)
+        arr = np.array(value, dtype=float)  # a copy: the model must not share mutable arrays with the caller
     except (TypeError, ValueError):
         raise ConfigError(f"{name} must be a number, a (n,) vector or a diagonal matrix, got {value!r}") from None
     if arr.ndim == 2 and arr.shape == (n, n):
-        if np.any(arr - np.diag(np.diag(arr))):
+        if np.any(arr[~np.eye(n, dtype=bool)] != 0):  # off-diagonal entries only (a NaN diagonal is checked below)
             raise ConfigError(f"{name} must be diagonal when given as a matrix")
         arr = np.diag(arr).copy()
     elif arr.ndim == 0:

@@ -93,8 +93,9 @@ class Bounds:
         out = {}
         for key in self.nominal:
             lo, hi = self.interval(key)
+            tol = 1e-12 * np.maximum(np.abs(lo), np.abs(hi))  # on a bound is inside: 1.2 + 0.6 < 1.8 in floats
             val = _body_masses(fj) if key == "mass" else getattr(fj, key)
-            out[key] = (val >= lo) & (val <= hi)
+            out[key] = (val >= lo - tol) & (val <= hi + tol)
         return out
 
     def sample(self, fj, rng: np.random.Generator):
