@@ -3,7 +3,8 @@
 Run: ``.venv/bin/python benchmarks/bench_ch5.py [--samples N]``. Each law is first driven through the
 closed loop for a few samples (so observer and estimates are in a realistic state); then the same
 measurement is fed ``N`` times to the law's ``__call__`` at successive sample times and the mean wall
-time per call is printed in µs, with the observer's ABA evaluations per sample.
+time per call is printed in µs (reference evaluated outside the timing), with the observer's ABA
+evaluations per sample.
 """
 
 from __future__ import annotations
@@ -28,10 +29,11 @@ def _time_law(plant, law, ref, T: float, samples: int) -> tuple[float, float]:
     state = law.state() if hasattr(law, "state") else None
     obs = getattr(law, "observer", None)
     ev0 = obs.evaluations if obs is not None else 0
+    r = ref(res.t[k])  # the reference is evaluated once: its cost (~0.3 ms for panda's nonic) is not the law's
     t0 = time.perf_counter()
     for i in range(samples):
         t = (k + 1 + i) * T
-        law(t, Measurement(t, dict(y)), ref(res.t[k]))
+        law(t, Measurement(t, dict(y)), r)
         if state is not None:
             law.set_state(state)
     dt = (time.perf_counter() - t0) / samples
@@ -56,6 +58,7 @@ def main(argv=None) -> None:
          c5.adaptive_law(scara, np.clip(c5.scara_P(c5.P_50PCT), 0.5 * P, 1.5 * P), 0.5 * P, 1.5 * P,
                          configurations=ref.sample(np.linspace(0, 1.6, 9))["q"]), ref, c5.T),
     ]
+    cases.append(("scara2", "AdaptiveObserverTracking r3 (working)", scara, c5.r3_law(scara, ref), ref, c5.T))
     panda_sc = c5.panda_adaptive()
     plant, _ = flexible_panda()
     cases.append(("panda", "AdaptiveObserverTracking (5.5)", plant, panda_sc.controller, panda_sc.reference,

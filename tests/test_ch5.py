@@ -145,12 +145,51 @@ def test_r2_50pct_nonadaptive():
     assert max(m["max_observer_v1_error"]) > 1.0  # far off the sliding surface
 
 
-@pytest.mark.slow
-def test_r3_adaptive_status():
-    """Documents the current state: from the '50 %' set the adaptive law with the robust observer diverges
-    in the first lap (see the report); kept as a regression marker until that is fixed."""
-    with pytest.raises(DivergenceError):
-        sc.run("ch5.r3_adaptive", duration=3.2)
+def test_r3_adaptive_literal_diverges():
+    """(5.5.10) driven by ŝ_q with the 5.7 observer and the sampled-ρ robust term: diverges in lap 1."""
+    with pytest.raises(DivergenceError) as err:
+        sc.run("ch5.r3_adaptive_literal", duration=3.2)
+    assert err.value.time < 3.2
+
+
+@pytest.fixture(scope="module")
+def adaptive_runs():
+    return sc.run("ch5.r3_adaptive"), sc.run("ch5.r2_50pct_fast_observer", duration=1.6)
+
+
+def _laps(r, laps=c5.ADAPTIVE_LAPS, lap=1.6):
+    return [r.metrics(k * lap, (k + 1) * lap) for k in range(laps)]
+
+
+def test_r3_adaptive_five_laps(adaptive_runs, plant):
+    r, nonad = adaptive_runs
+    s = sc.get("ch5.r3_adaptive")
+    assert r.metrics()["status"] == "ok" and r.t[-1] == pytest.approx(8.0)
+    laps = _laps(r)
+    rms = np.array([m["rms_link_error_deg"] for m in laps])
+    mx = np.array([m["max_link_error_deg"] for m in laps])
+    # joint 2 RMS falls every lap; joint 1 RMS falls over the run
+    assert np.all(np.diff(rms[:, 1]) < 0)
+    assert rms[-1, 0] < rms[0, 0]
+    np.testing.assert_allclose(rms[-1], [0.0030, 0.0048], atol=6e-4)
+    np.testing.assert_allclose(mx[-1], [0.0245, 0.0247], atol=4e-3)
+    # the nonadaptive law with the same '50 %' set and the same observer, every lap the same
+    m0 = nonad.metrics()
+    np.testing.assert_allclose(m0["max_link_error_deg"], [0.0197, 0.059], atol=1e-3)
+    np.testing.assert_allclose(m0["rms_link_error_deg"], [0.0094, 0.0286], atol=5e-4)
+    assert np.all(rms[-1] < 0.35 * np.array(m0["rms_link_error_deg"]))  # last lap clearly better (RMS)
+    assert mx[-1, 1] < 0.5 * m0["max_link_error_deg"][1]
+    # bounded estimates inside the box, converging to the truth (thesis order P1, P2, P3, D1, D2)
+    P = r.internals["P_hat"]
+    assert np.all(P >= s.controller.lower - 1e-12) and np.all(P <= s.controller.upper + 1e-12)
+    Pbar = c5.thesis_P(plant.parameterization(drop_zero=True).values[2:7])
+    err0 = np.abs(c5.thesis_P(P[0]) - Pbar) / Pbar
+    err_end = np.abs(c5.thesis_P(P[-1]) - Pbar) / Pbar
+    assert np.all(err0[:3] > 0.45) and np.all(err_end[:3] < 0.2)
+    assert np.all(err_end < err0)
+    # the observer stays near its surface; M̂ stays positive definite along the path
+    assert max(laps[-1]["max_observer_v1_error"]) < 0.1
+    assert LinkModel(plant, P[-1]).check_positive(c5._square().sample(np.linspace(0, 1.6, 17))["q"]) > 0.08
 
 
 # ------------------------------------------------------------------ R5: noise
@@ -160,10 +199,26 @@ def test_r5_noise_unfiltered():
     assert max(m["rms_du"]) > 2.0  # noise reaches the torque
 
 
-def test_r5_noise_filtered_diverges():
+def test_r5_filter_on_acceleration_diverges(plant):
+    """The 5.7 Butterworth on the computed acceleration q̈2c: unstable sampled-data loop (predicted)."""
+    s = sc.get("ch5.r5_noise_filtered_a2")
     with pytest.raises(DivergenceError) as err:
-        sc.run("ch5.r5_noise_filtered")
+        s.run()
     assert err.value.time < 0.1
+    s = sc.get("ch5.r5_noise_filtered_a2")
+    st = sampled_stability(plant, s.controller, s.reference, sample_time=c5.T, t=0.02, sensors=s.settings["sensors"])
+    assert st.spectral_radius == pytest.approx(1.70, abs=0.05)
+
+
+def test_r5_filter_on_spring_torque(plant):
+    s = sc.get("ch5.r5_noise_filtered")
+    m = s.run().metrics()
+    assert m["status"] == "ok"
+    np.testing.assert_allclose(m["max_link_error_deg"], [0.00168, 0.00915], atol=1e-3)
+    assert m["max_cartesian_error_m"] < 1e-4
+    s = sc.get("ch5.r5_noise_filtered")
+    st = sampled_stability(plant, s.controller, s.reference, sample_time=c5.T, t=0.3, sensors=s.settings["sensors"])
+    assert st.spectral_radius == pytest.approx(0.993, abs=0.005)
 
 
 # ------------------------------------------------------------------ other robots, bad input

@@ -352,7 +352,9 @@ class AdaptiveObserverTracking(ObserverTracking):
 
     def __init__(self, model, *, P0, lower, upper, adaptation=0.4, K1=1.0, K2=50.0, K3, K4, observer=None,
                  sample_time=0.002, derivatives="analytic", acceleration_feedback: float = 1.0,
-                 observer_follows_estimate: bool = False, configurations=None, rho=None, observer_gains=None):
+                 observer_follows_estimate: bool = False, configurations=None, rho=None, observer_gains=None,
+                 adaptation_velocity: str = "observer", adapt_on_surface: bool = False, min_inertia=None,
+                 consistency_configurations=None, prediction_gain: float = 0.0, differentiate_estimate: bool = True):
         lo, hi = parameter_box(model, lower, upper)
         P0 = np.asarray(P0, dtype=float)
         if P0.shape != lo.shape or not np.all(np.isfinite(P0)):
@@ -371,6 +373,27 @@ class AdaptiveObserverTracking(ObserverTracking):
             raise ConfigError(f"adaptation must be finite and > 0, a scalar or one per parameter ({size}), "
                               f"got {adaptation!r}")
         self.lower, self.upper, self.gamma = lo, hi, a
+        if adaptation_velocity not in ("observer", "surface"):
+            raise ConfigError(f"adaptation_velocity must be 'observer' or 'surface', got {adaptation_velocity!r}")
+        self.adaptation_velocity = adaptation_velocity
+        self.adapt_on_surface = bool(adapt_on_surface)
+        c = float(prediction_gain)
+        if not (np.isfinite(c) and c >= 0):
+            raise ConfigError(f"prediction_gain must be finite and >= 0, got {prediction_gain!r}")
+        self.prediction_gain = c
+        self.differentiate_estimate = bool(differentiate_estimate)
+        qs = consistency_configurations if consistency_configurations is not None else configurations
+        self._check_q = np.zeros((0, model.n)) if qs is None else np.atleast_2d(np.asarray(qs, dtype=float))
+        self._probe = LinkModel(model, P0)
+        if min_inertia is not None:
+            m = float(min_inertia)
+            if not (np.isfinite(m) and m > 0):
+                raise ConfigError(f"min_inertia must be finite and > 0 [kg m²], got {min_inertia!r}")
+            if self._check_q.size and self._probe.check_positive(self._check_q) < m:
+                raise ConfigError(f"P0 gives λmin(M̂) = {self._probe.check_positive(self._check_q):.4g} < min_inertia "
+                                  f"= {m} on the consistency configurations")
+            min_inertia = m
+        self.min_inertia = min_inertia
         if observer is None:
             if rho is None:
                 rho = robust_bounds(model, lo, hi, P_model=None if observer_follows_estimate else P0,
@@ -398,12 +421,42 @@ class AdaptiveObserverTracking(ObserverTracking):
         self.links.set(self.P_hat)
         if self.follow:
             self.observer.set_parameters(self.P_hat)
-        return self.P_hat, self._dP
+        return self.P_hat, (self._dP if self.differentiate_estimate else None)
+
+    def _consistent(self, P, q_now) -> bool:
+        """M̂(P) ⪰ min_inertia·I at the current configuration and the consistency configurations."""
+        lm = self._probe
+        lm.set(P)
+        shift = self.min_inertia * np.eye(self.n)
+        for q in (q_now, *self._check_q):
+            try:
+                np.linalg.cholesky(lm.mass(q) - shift)
+            except np.linalg.LinAlgError:
+                return False
+        return True
 
     def _adapt(self, Y, s):
         self._log["P_hat"] = self.P_hat.copy()
+        obs = self.observer
+        w = obs.velocity_error_surrogate()
+        if self.adaptation_velocity == "surface":  # x2 = x̂2 + Λ1 sgn(x̃1) on the sliding surface (Remark 5.4.1)
+            s = s + w
+        if self.prediction_gain:  # composite term: w ≈ x̃2 ≈ Q⁻¹ Y (P̂ - P) (observer following P̂)
+            s = s + self.prediction_gain * w
+        if self.adapt_on_surface and np.any(np.abs(obs.q1c - obs.x1_hat) >= obs.phi):
+            self._dP = np.zeros_like(self.P_hat)  # off the surface ŝ_q is no estimate of s_q: hold P̂
+            return
         dP = -self.gamma * (Y.T @ s)  # (5.5.10)
         new = np.clip(self.P_hat + self.T * dP, self.lower, self.upper)
+        if self.min_inertia is not None:  # keep M̂ positive definite: shorten the step until it is
+            step = new - self.P_hat
+            for _ in range(4):
+                if self._consistent(new, obs.x1_hat):
+                    break
+                step = 0.5 * step
+                new = self.P_hat + step
+            else:
+                new = self.P_hat.copy()
         self._dP = (new - self.P_hat) / self.T
         self.P_hat = new
 

@@ -39,6 +39,7 @@ Choices where the thesis leaves a quantity undefined:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -166,6 +167,7 @@ class RobustSlidingObserver(SlidingObserver):
         if vals.shape != (4,) or not np.all(np.isfinite(vals)) or np.any(vals < 0):
             raise ConfigError(f"rho must be 4 finite numbers >= 0 (ρ0, ρ1, ρ2, ρ3), got {rho!r}")
         self.rho = vals
+        self._no_rho = not np.any(vals)
         if not (np.isfinite(t_layer) and t_layer > 0):
             raise ConfigError(f"t_layer must be finite and > 0, got {t_layer!r}")
         if self.layer_time == 0.0:
@@ -177,18 +179,20 @@ class RobustSlidingObserver(SlidingObserver):
     def zeta(self, x2h, x1, theta) -> float:
         """ζ(x̂2, x1, θ) of (5.5.6) (with ρ3λ1² for the print's λ1²)."""
         r0, r1, r2, r3 = self.rho
-        v, lam = float(np.linalg.norm(x2h)), self.lam
-        return r3 * v * v + (r2 + 2 * r3 * lam) * v + r1 * float(np.linalg.norm(self.Ks * x1 - theta)) \
-            + r0 + r2 * lam + r3 * lam * lam
+        v, lam = math.sqrt(float(x2h @ x2h)), self.lam
+        f = self.Ks * x1 - theta
+        return r3 * v * v + (r2 + 2 * r3 * lam) * v + r1 * math.sqrt(float(f @ f)) + r0 + r2 * lam + r3 * lam * lam
 
     def extra_acceleration(self, x1, x2h, theta, w):
         """t of (5.5.7) with the surrogate w for x̃2 and a boundary layer (module docstring)."""
+        if self._no_rho:
+            return 0.0
         z = self.zeta(x2h, x1, theta)
         self.last_zeta = z
         if z == 0.0:
             return 0.0
         delta = self.t_layer * z * self.layer_time
-        return z * w / (float(np.linalg.norm(w)) + delta)
+        return z * w / (math.sqrt(float(w @ w)) + delta)
 
     def set_parameters(self, P) -> None:
         """Use other link parameters in β̂, M̂ (e.g. the adaptive estimate)."""

@@ -54,6 +54,7 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
+import scipy.signal
 
 from flexarm.errors import ConfigError
 from flexarm.flexjoint.model import per_joint
@@ -157,12 +158,17 @@ class SlidingObserver:
         Boundary-layer time constant τ_b [s] (φ = Λ1 τ_b); default T / 4; 0 gives the literal sgn.
     x1_offset, x2_offset : (n,), optional
         Initial estimation errors x̂(0) = x(0) - offset, to show the reaching phase.
+    torque_filter : LowPass, optional
+        Low-pass the spring-torque estimate τ̂s = u - Jm q̈2c - Dm q̇2 (interval means) before
+        q1c = q2 - Ks⁻¹τ̂s. This filters the noisy computed acceleration *together with* the torque it
+        must cancel, so the filter's lag acts on the (slow, physical) spring torque only; a filter on q̈2c
+        alone (the sensors' ``filters={"a2": ...}``) lags q̈2c behind the held u and destabilises the loop.
     """
 
     measures = frozenset({"q2", "v2", "a2"})
 
     def __init__(self, model, Q=30.0, lambda1=(0.01, 0.1), gamma1=200.0, gamma2=100.0, *, sample_time=0.002,
-                 P=None, substeps: int = 4, layer_time=None, x1_offset=None, x2_offset=None):
+                 P=None, substeps: int = 4, layer_time=None, x1_offset=None, x2_offset=None, torque_filter=None):
         self.model = model
         n = self.n = model.n
         self.Q = _gain(Q, model, "Q")
@@ -187,6 +193,9 @@ class SlidingObserver:
         for label, arr in (("x1_offset", self.x1_offset), ("x2_offset", self.x2_offset)):
             if arr.shape != (n,) or not np.all(np.isfinite(arr)):
                 raise ConfigError(f"{label} must be a finite ({n},) vector, got shape {arr.shape}")
+        self.torque_filter = torque_filter
+        self._sos = None if torque_filter is None else torque_filter.sos()
+        self._zi = None if torque_filter is None else np.zeros((self._sos.shape[0], 2, n))
         self._init = False
         self.x1_hat = np.zeros(n)
         self.x2_hat = np.zeros(n)
@@ -232,6 +241,8 @@ class SlidingObserver:
         self.x2_hat = np.array(y.v2, dtype=float) - self.x2_offset
         v2 = np.asarray(y.v2, dtype=float)
         self._prev = np.concatenate([y.q2, v2, q1 - 1.5 * self.T * v2, q1 - 0.5 * self.T * v2])
+        if self._sos is not None:  # start at rest at the static spring torque Ks (q2 - q1)
+            self._zi = scipy.signal.sosfilt_zi(self._sos)[:, :, None] * (self.Ks * (y.q2 - q1))[None, None, :]
         self._init = True
 
     # ------------------------------------------------------------------ protocol
@@ -249,7 +260,11 @@ class SlidingObserver:
         # interval averages over [t_{k-1}, t_k]: the motor equation with the held u(k-1) holds exactly on
         # average, with the mean acceleration = the backward difference a2 and the mean velocity the chord
         avg_q2 = 0.5 * (q20 + q21) + T * (v20 - v21) / 12.0  # exact for the cubic Hermite q2
-        A3 = avg_q2 + (self.Jm * y.a2 + self.Dm * (q21 - q20) / T - self.u_prev) / self.Ks
+        tau_s = self.u_prev - self.Jm * y.a2 - self.Dm * (q21 - q20) / T  # mean spring torque (5.2.5)
+        if self._sos is not None:
+            out, self._zi = scipy.signal.sosfilt(self._sos, tau_s[None, :], axis=0, zi=self._zi)
+            tau_s = out[0]
+        A3 = avg_q2 - tau_s / self.Ks
         # quadratic p(τ) (τ = (t - t_k)/T) with the last three interval averages A1, A2, A3
         c = 0.5 * ((A3 - A2) - (A2 - A1))
         b = (A3 - A2) + 2.0 * c
@@ -301,7 +316,10 @@ class SlidingObserver:
 
     # ------------------------------------------------------------------ memory (sampled-data check)
     def state(self) -> np.ndarray:
-        return np.concatenate([self.x1_hat, self.x2_hat, self._prev, self.u_prev])
+        parts = [self.x1_hat, self.x2_hat, self._prev, self.u_prev]
+        if self._zi is not None:
+            parts.append(self._zi.ravel())
+        return np.concatenate(parts)
 
     def set_state(self, z) -> None:
         n = self.n
@@ -309,4 +327,6 @@ class SlidingObserver:
         self.x1_hat, self.x2_hat = z[:n].copy(), z[n:2 * n].copy()
         self._prev = z[2 * n:6 * n].copy()
         self.u_prev = z[6 * n:7 * n].copy()
+        if self._zi is not None:
+            self._zi = z[7 * n:7 * n + self._zi.size].reshape(self._zi.shape).copy()
         self._init = True

@@ -36,7 +36,7 @@ from flexarm.control.tracking import (
     thesis_gains,
 )
 from flexarm.flexjoint import thesis
-from flexarm.observers import SlidingObserver
+from flexarm.observers import LinkModel, SlidingObserver
 from flexarm.scenarios import Scenario, scenario
 from flexarm.sim import LowPass, Sensors
 from flexarm.trajectories import cartesian_square, rest_to_rest
@@ -72,8 +72,9 @@ def thesis_P(P) -> np.ndarray:
 def working_law(plant, *, P=None, derivatives="analytic", sample_time=T, observer=None, **overrides):
     opts = {**WORKING, **overrides}
     gains = thesis_gains(plant, opts.pop("K4_over_Ks"), opts.pop("K3_over_Ks"))
-    if "K2" in opts:
-        gains["K2"] = opts.pop("K2")
+    for key in ("K1", "K2"):
+        if key in opts:
+            gains[key] = opts.pop(key)
     obs = observer or SlidingObserver(plant, sample_time=sample_time, P=P, **_observer_gains(plant, None))
     return ObserverTracking(plant, **gains, observer=obs, sample_time=sample_time, P=P, derivatives=derivatives,
                             **opts)
@@ -130,25 +131,86 @@ def r2_50pct() -> Scenario:
 def adaptive_law(plant, P0, lower, upper, *, sample_time=T, configurations=None, **overrides):
     opts = {**WORKING, **overrides}
     gains = thesis_gains(plant, opts.pop("K4_over_Ks"), opts.pop("K3_over_Ks"))
-    if "K2" in opts:
-        gains["K2"] = opts.pop("K2")
+    for key in ("K1", "K2"):
+        if key in opts:
+            gains[key] = opts.pop(key)
     return AdaptiveObserverTracking(plant, P0=P0, lower=lower, upper=upper, adaptation=opts.pop("adaptation", 0.4),
                                     **gains, sample_time=sample_time, configurations=configurations, **opts)
 
 
-@scenario("ch5.r3_adaptive", "SCARA square x5, adaptive tracking with robust sliding observer from the '50 %' set")
-def r3_adaptive() -> Scenario:
-    plant = thesis.scara2()
-    ref = _square(ADAPTIVE_LAPS)
+#: Observer gains of the adaptive study (the 5.7 Q = 30, Λ1 = (0.01, 0.1) leave the sliding surface with the
+#: "50 %" set: velocity errors 1.6-3.8 rad/s); the nonadaptive comparison ``ch5.r2_50pct_fast_observer`` uses them too.
+ADAPTIVE_OBSERVER = {"Q": 300.0, "lambda1": (0.3, 0.3)}
+#: The adaptive configuration (see :func:`r3_adaptive`).
+ADAPTIVE = {"adaptation": 5.0, "prediction_gain": 5.0, "adaptation_velocity": "surface", "adapt_on_surface": True,
+            "observer_follows_estimate": True, "differentiate_estimate": False}
+
+
+def _box(plant):
     Pbar = plant.parameterization(drop_zero=True).values[2:7]
-    lower, upper = 0.5 * Pbar, 1.5 * Pbar  # the '50 %' set: |P_i - P̄_i| <= 0.5 P̄_i (A5.5)
+    return 0.5 * Pbar, 1.5 * Pbar  # the '50 %' set: |P_i - P̄_i| <= 0.5 P̄_i (A5.5)
+
+
+def r3_law(plant, ref, *, literal: bool = False, **overrides):
+    """The adaptive law from the '50 %' set; ``literal``: (5.5.10) driven by ŝ_q with the 5.7 observer and
+    the robust term from sampled ρ's (diverges)."""
+    lower, upper = _box(plant)
     P0 = np.clip(scara_P(P_50PCT), lower, upper)
     qs = ref.sample(np.linspace(0.0, 1.6, 41))["q"]
-    law = adaptive_law(plant, P0, lower, upper, configurations=qs)
-    return Scenario("ch5.r3_adaptive", plant, law, ref, {"sample_time": T},
-                    description="(5.5.9), (5.5.10) with M_p⁻¹ = 0.4 I, projection on 0.5..1.5 P̄, (5.4.14); "
-                                "robust observer (5.5.1) on the nominal P0 with ρ's sampled over the box.",
+    if literal:
+        return adaptive_law(plant, P0, lower, upper, configurations=qs, **overrides)
+    worst = qs[[np.argmin(qs[:, 1]), np.argmax(qs[:, 1])]]  # M depends on q12 only: its extremes bound λmin
+    opts = {**ADAPTIVE, "rho": (0.0, 0.0, 0.0, 0.0), "observer_gains": ADAPTIVE_OBSERVER,
+            "min_inertia": 0.5 * LinkModel(plant, P0).check_positive(qs), "consistency_configurations": worst,
+            **overrides}
+    return adaptive_law(plant, P0, lower, upper, configurations=qs, **opts)
+
+
+@scenario("ch5.r3_adaptive", "SCARA square x5, adaptive tracking with sliding observer from the '50 %' set (working)")
+def r3_adaptive() -> Scenario:
+    """(5.5.9)/(5.5.10)/(5.4.14) from P̂(0) = the '50 %' set, made to work (each change re-derived):
+
+    * observer Q = 300, Λ1 = 0.3 (:data:`ADAPTIVE_OBSERVER`), following P̂ (certainty equivalence), ρ = 0;
+    * (5.5.10) driven by s̄_q = ŝ_q + w (w = Λ1 sat(x̃1/φ): on the sliding surface x2 = x̂2 + w, Remark 5.4.1)
+      plus a prediction-error term c·w (c = 5): with the observer on P̂, w ≈ x̃2 ≈ Q⁻¹Y(P̂ - P), so
+      -ΓY_dᵀ(c w) ≈ -cΓY_dᵀQ⁻¹Y(P̂ - P) pulls P̂ to P (composite adaptation). The printed ŝ_q contains -x̃2,
+      i.e. +ΓY_dᵀQ⁻¹Y(P̂ - P): positive feedback on the parameter error (why the literal law drifts);
+    * Γ = 5 I; adaptation held while the observer is off its surface; P̂ projected on the box and on
+      λmin(M̂) >= ½ λmin(M(P0)) along the square (the A5.5 box contains indefinite M̂: P1P2 < P3²cos²q12);
+    * θ̇d, θ̈d without the Y_d P̂̇ terms (P̂̇ is spiky at the corners).
+    """
+    plant = thesis.scara2()
+    ref = _square(ADAPTIVE_LAPS)
+    return Scenario("ch5.r3_adaptive", plant, r3_law(plant, ref), ref, {"sample_time": T},
+                    description="Adaptive (5.5.9)/(5.5.10) + (5.4.14), composite adaptation through the observer's "
+                                "equivalent injection, Γ = 5, c = 5, projection on box and M̂ > 0.",
                     thesis="R3: stable, errors fall with adaptation to almost those of Fig. 5.5, bounded estimates.")
+
+
+@scenario("ch5.r3_adaptive_literal", "SCARA square x5, adaptive law as printed (5.7 observer, sampled ρ's, Γ = 0.4)")
+def r3_adaptive_literal() -> Scenario:
+    plant = thesis.scara2()
+    ref = _square(ADAPTIVE_LAPS)
+    return Scenario("ch5.r3_adaptive_literal", plant, r3_law(plant, ref, literal=True), ref, {"sample_time": T},
+                    description="(5.5.10) with ŝ_q, M_p⁻¹ = 0.4 I, robust observer (5.5.1) on P0, ρ's over the box.",
+                    thesis="R3 claims stable; it diverges in the first lap.")
+
+
+@scenario("ch5.r2_50pct_fast_observer", "as ch5.r2_50pct with the adaptive study's observer (Q = 300, Λ1 = 0.3)")
+def r2_50pct_fast_observer() -> Scenario:
+    plant = thesis.scara2()
+    P = scara_P(P_50PCT)
+    obs = SlidingObserver(plant, sample_time=T, P=P, **ADAPTIVE_OBSERVER)
+    return Scenario("ch5.r2_50pct_fast_observer", plant, working_law(plant, P=P, observer=obs), _square(ADAPTIVE_LAPS),
+                    {"sample_time": T}, description="The nonadaptive reference for ch5.r3_adaptive.")
+
+
+@scenario("ch5.r2_exact_fast_observer", "as ch5.r2_exact with the adaptive study's observer (Q = 300, Λ1 = 0.3)")
+def r2_exact_fast_observer() -> Scenario:
+    plant = thesis.scara2()
+    obs = SlidingObserver(plant, sample_time=T, **ADAPTIVE_OBSERVER)
+    return Scenario("ch5.r2_exact_fast_observer", plant, working_law(plant, observer=obs), _square(),
+                    {"sample_time": T}, description="What ch5.r3_adaptive would reach with P̂ = P̄.")
 
 
 def _noise(filtered: bool, motor_side: bool) -> Sensors:
@@ -166,20 +228,36 @@ def r5_noise() -> Scenario:
                     thesis="R5: without the filter the errors grow obviously, the system shakes.")
 
 
-@scenario("ch5.r5_noise_filtered", "as ch5.r5_noise with the 3rd-order Butterworth at 0.3 Nyquist on a2 (R5)")
+@scenario("ch5.r5_noise_filtered", "as ch5.r5_noise with the 5.7 Butterworth(3, 0.3 Nyquist) on the spring-torque "
+          "estimate inside the observer (stable) (R5)")
 def r5_noise_filtered() -> Scenario:
     plant = thesis.scara2()
-    return Scenario("ch5.r5_noise_filtered", plant, working_law(plant), _square(),
-                    {"sample_time": T, "sensors": _noise(True, True)},
-                    description="Same noise; a2 low-passed by Butterworth(3, 0.3 Nyquist) as in 5.7.",
+    obs = SlidingObserver(plant, sample_time=T, torque_filter=LowPass(3, 0.3), **_observer_gains(plant, None))
+    return Scenario("ch5.r5_noise_filtered", plant, working_law(plant, observer=obs), _square(),
+                    {"sample_time": T, "sensors": _noise(False, True)},
+                    description="Same noise; the filter acts on τ̂s = u - Jm q̈2c - Dm q̇2 (q̈2c with the torque it "
+                                "cancels), sampled-data radius 0.99; on q̈2c alone it diverges "
+                                "(ch5.r5_noise_filtered_a2).",
                     thesis="R5: with the filter the system is stable and the errors rather small.")
+
+
+@scenario("ch5.r5_noise_filtered_a2", "as ch5.r5_noise with the Butterworth on the computed acceleration q̈2c: diverges")
+def r5_noise_filtered_a2() -> Scenario:
+    plant = thesis.scara2()
+    return Scenario("ch5.r5_noise_filtered_a2", plant, working_law(plant), _square(),
+                    {"sample_time": T, "sensors": _noise(True, True)},
+                    description="a2 low-passed by Butterworth(3, 0.3 Nyquist) in the sensors: its lag against the "
+                                "held u "
+                                "inside q1c makes the loop unstable (sampled-data radius 1.70 at t = 0.02 s).",
+                    thesis="R5 claims stable with the filter.")
 
 
 @scenario("ch5.r5_noise_link_level", "SCARA square, noise std 0.1 rad/s on q̇2 itself (the other reading), filtered")
 def r5_noise_link_level() -> Scenario:
     plant = thesis.scara2()
-    return Scenario("ch5.r5_noise_link_level", plant, working_law(plant), _square(),
-                    {"sample_time": T, "sensors": _noise(True, False)},
+    obs = SlidingObserver(plant, sample_time=T, torque_filter=LowPass(3, 0.3), **_observer_gains(plant, None))
+    return Scenario("ch5.r5_noise_link_level", plant, working_law(plant, observer=obs), _square(),
+                    {"sample_time": T, "sensors": _noise(False, False)},
                     description="Noise std 0.1 on the link-level motor velocity q̇2 (G_r times the motor-side reading).")
 
 
