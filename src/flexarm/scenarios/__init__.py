@@ -68,6 +68,6 @@ def run(name: str, **overrides):
 
 
 # ---------------------------------------------------------------------------- definitions
-from flexarm.scenarios import baselines, ch3, ch4, ch5  # noqa: E402,F401  (registers their scenarios)
+from flexarm.scenarios import baselines, ch3, ch4, ch5, ch6  # noqa: E402,F401  (registers their scenarios)
 
 __all__ = ["Scenario", "get", "names", "run", "scenario"]

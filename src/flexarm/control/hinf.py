@@ -1,0 +1,457 @@
+"""Chapter 6: H2 and nonlinear H∞ control of rigid arms (6.2, 6.3) and of arms with flexible joints (6.4).
+
+Conventions (chapter 6): e = q1 - q1d, e_l = (e, ė) position first (see :mod:`.hinf_design`: (6.2.10) prints
+the opposite order, T0 and Q need this one), K = T22⁻¹T21, s = ė + K e = T22⁻¹ T2 e_l. The design (T21,
+T22, S from γ, R, Q) is :func:`flexarm.control.hinf_design.hinf_design`.
+
+=========================  ===================================================================  ============
+law                        what                                                                 measures
+=========================  ===================================================================  ============
+``RigidH2``                (6.2.12) + (6.2.19): exact computed-torque part at the measured state  q1, v1
+``RigidHinf``              (6.3.12) + (6.3.19): nominal part along the reference, M0(q1d) ...     q1, v1
+``FlexibleHinf``           (6.4.3) q2d, (6.4.6) link+motor law or (6.4.13) motor-only law,      q1, v1, q2, v2
+                           robust terms (6.4.7) in 6.5's component-wise form                    | q2, v2
+=========================  ===================================================================  ============
+
+Rigid laws (the rigid limit Ks → ∞ of a FlexibleJointArm, or any RigidArm): with U = -R⁻¹ T2 e_l and
+τ2 = T22⁻¹ U,
+
+    τ = M(q̈1d - K ė) + C(q̇1d - K e) + G + D q̇ + τ2,
+
+with M, C, G at the measured (q1, q̇1) and D q̇1 for H2 (6.2.12), at the reference (q1d, q̇1d) and D0 q̇1d
+for H∞ (6.3.12). The thesis writes T22⁻¹ M T21 ė; flexarm writes M T22⁻¹T21 ė = M K ė, which is the same
+for the thesis's T22 = t22·I and keeps M ṡ + C s = τ2 + (disturbance) exact for any diagonal T22. A
+FlexibleJointArm model enters with the rigid-limit matrices M + Jm and D + Dm of (2.2.7).
+
+Flexible joints (6.4): q2d = q1d + Ks0⁻¹ τ_ff with τ_ff = M0(q1d) q̈1d + C0(q1d, q̇1d) q̇1d + D0 q̇1d + G0(q1d)
+(6.4.3), differentiated twice along the reference (needs q1d⁽⁴⁾) by
+:func:`~flexarm.control._common.derivatives_along` and :func:`~flexarm.control._common.desired_motor_trajectory`.
+e_m = (q2 - q2d, q̇2 - q̇2d), s_m = e_m2 + K e_m1, q̇_rm = q̇2d - K e_m1, q̈_rm = q̈2d - K e_m2 (the printed
+q̇_rm lacks its dot) and
+
+    u = Jm0 q̈_rm + Dm0 q̇_rm + Ks0 (q2d - q1d) - K_p s_m - W ε - t_m - t_k,
+
+where ε = e_l (6.4.6, link information) or ε = e_m (6.4.13, motor only), and W ε is the feedback part of
+(6.4.4), T22⁻¹(M0 T21 ε2 + C0 T21 ε1 + R⁻¹ T2 ε) (the printed W pairs the R⁻¹ terms with the wrong
+entries; flexarm again writes M0 K, C0 K). Robust terms, 6.5's component-wise form with regressors
+Y_d2 = [diag(q̈_rm), diag(q̇_rm)] and Y_kd2 = diag(q2d - q1d) (sign of 6.5, not the diag(q1 - q2) of 6.4):
+η = Yᵀ s_m, t = Y (ρ̄ ⊙ sgn η), i.e. per joint j  t_j = (ρ̄_Jj |q̈_rm,j| + ρ̄_Dj |q̇_rm,j| + ρ̄_Kj |q2d - q1d|_j)
+· sgn(s_m,j). (Printed (6.4.7) divides by the norm of a vector of the regressor's size: not a torque.)
+``robust="sign"`` is that literal discontinuous form; ``robust="boundary"`` (the examples' choice) replaces
+sgn(s_m,j) by sat(s_m,j/φ_j): under a zero-order hold the literal switch chatters at the sample rate with
+an amplitude of the whole bound (~10-30 N m here), the boundary layer trades it for a bounded error of
+order φ in s_m; ``robust="none"`` drops both terms.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from flexarm.control._common import Law, derivatives_along, desired_motor_trajectory, gain
+from flexarm.control.hinf_design import HinfDesign
+from flexarm.dynamics import RigidArm
+from flexarm.errors import ConfigError
+from flexarm.flexjoint.model import FlexibleJointArm
+from flexarm.signals import Measurement
+
+ROBUST_FORMS = ("boundary", "sign", "none")
+
+
+def _check_design(design, n: int) -> HinfDesign:
+    if not isinstance(design, HinfDesign):
+        raise ConfigError(f"design must be a HinfDesign (from hinf_design/h2_design), got {type(design).__name__}")
+    if design.n != n:
+        raise ConfigError(f"design is for {design.n} joints, the model has {n}")
+    return design
+
+
+class _LinkHinf:
+    """The link-side pieces shared by all chapter-6 laws: K, the feedback gains, W ε."""
+
+    def __init__(self, design: HinfDesign):
+        self.design = design
+        self.K = design.K
+        T22inv_Rinv = np.linalg.solve(design.T22, design.Rinv)
+        self.Ge = T22inv_Rinv @ design.T21  # T22⁻¹ R⁻¹ T21
+        self.Gv = T22inv_Rinv @ design.T22  # T22⁻¹ R⁻¹ T22
+
+    def tau2(self, e, de) -> np.ndarray:
+        """τ2 = T22⁻¹ U, U = -R⁻¹ T2 e_l (6.3.19)."""
+        return -(self.Ge @ e + self.Gv @ de)
+
+    def W(self, M0, C0, e, de) -> np.ndarray:
+        """W ε of (6.4.4) (corrected pairing): M0 K ε2 + C0 K ε1 + T22⁻¹R⁻¹T2 ε."""
+        return M0 @ (self.K @ de) + C0 @ (self.K @ e) + self.Ge @ e + self.Gv @ de
+
+
+class RigidHinf(Law):
+    """H∞ law (6.3.12) + (6.3.19) for a rigid arm (nominal model, evaluated along the reference).
+
+    Parameters
+    ----------
+    model : RigidArm or FlexibleJointArm
+        Nominal model (a FlexibleJointArm enters by its rigid limit M + Jm, D + Dm).
+    design : HinfDesign
+        From :func:`~flexarm.control.hinf_design.hinf_design`.
+    evaluate_at : "reference" or "measured"
+        Where M0, C0, G0 are evaluated: (6.3.12) uses (q1d, q̇1d) (default); "measured" uses (q1, q̇1),
+        the (6.2.12) structure (then the damping term is D q̇1).
+    """
+
+    measures = frozenset({"q1", "v1"})
+
+    def __init__(self, model, design: HinfDesign, *, evaluate_at: str = "reference"):
+        if evaluate_at not in ("reference", "measured"):
+            raise ConfigError(f"evaluate_at must be 'reference' or 'measured', got {evaluate_at!r}")
+        if isinstance(model, FlexibleJointArm):
+            self.arm = model.arm
+            self.J_add = np.diag(model.rotor_inertia)
+            self.D = model.link_damping + model.motor_damping
+        elif isinstance(model, RigidArm):
+            self.arm, self.J_add, self.D = model, np.zeros((model.n, model.n)), model.damping.copy()
+        else:
+            raise ConfigError(f"model must be a RigidArm or FlexibleJointArm, got {type(model).__name__}")
+        self.n = self.arm.n
+        self.design = _check_design(design, self.n)
+        self.link = _LinkHinf(self.design)
+        self.evaluate_at = evaluate_at
+        self._last: dict = {}
+
+    def torque(self, q1, v1, ref) -> np.ndarray:
+        """The law as a function of the state and a ReferenceSample (used by ``__call__`` and by
+        continuous-time checks)."""
+        e, de = q1 - ref.q, v1 - ref.dq
+        if self.evaluate_at == "reference":
+            q, v, vd = ref.q, ref.dq, ref.dq
+        else:
+            q, v, vd = q1, v1, v1
+        M = self.arm.M(q) + self.J_add
+        C = self.arm.C(q, v)
+        K = self.link.K
+        tau1 = M @ (ref.ddq - K @ de) + C @ (ref.dq - K @ e) + self.arm.G(q) + self.D * vd
+        tau2 = self.link.tau2(e, de)
+        self._last = {"s": de + K @ e}
+        return tau1 + tau2
+
+    def __call__(self, t, y, ref):
+        return self.torque(y.q1, y.v1, ref)
+
+    def internals(self):
+        return self._last
+
+
+class RigidH2(RigidHinf):
+    """H2 law (6.2.12) + (6.2.19): exact computed-torque part at the measured state, U = -R⁻¹T2 e_l.
+
+    ``design`` should come from :func:`~flexarm.control.hinf_design.h2_design` (γ = ∞); an H∞ design is
+    accepted too (then this is (6.3.19) with the (6.2.12) compensation).
+    """
+
+    def __init__(self, model, design: HinfDesign):
+        super().__init__(model, design, evaluate_at="measured")
+
+
+def l2_gain_run(arm: RigidArm, law: RigidHinf, reference, *, duration: float, step: float, disturbance=None,
+                e0=None, de0=None) -> dict:
+    """Continuous-time check of the L2-gain property of Lemma 6.3.1 on a rigid arm.
+
+    Integrates M q̈ + C q̇ + G + D q̇ = τ(q, q̇, t) + d(t, q, q̇, e_l) by classical RK4 of step ``step`` (the
+    law evaluated at every stage, no sampling: the property is a continuous-time one), with the truth
+    ``arm`` (its own damping), and accumulates along the run
+
+    * ``int_z2`` = ∫ (e_lᵀ Q e_l + Uᵀ R U) dt,  U = -R⁻¹T2 e_l,
+    * ``int_d2`` = ∫ ‖d1‖² dt with d1 = M0 T2 ė_l + C0 T2 e_l - U the lumped disturbance of (6.3.13)
+      (external torque, parameter mismatch and the δ terms, all of it; M0, C0 where the law takes them),
+    * ``V0``, ``VT`` = V of (6.3.15) at both ends.
+
+    The lemma says int_z2 ≤ γ² int_d2 + 2 V0 - 2 VT, with equality for the worst case d1 = γ⁻²T2 e_l; more
+    sharply, when the design solves (6.3.18) the dissipation *identity*
+    int_z2 + γ² ∫‖d1 - d1*‖² = γ² int_d2 + 2 V0 - 2 VT holds for every disturbance (``identity_ratio`` = 1).
+    ``disturbance(t, q, v, e, de, law)`` returns the external torque (n,) (default zero); ``e0``, ``de0``
+    the initial error. Returns the integrals, ``gamma``, the ``ratio`` int_z2 / (γ² int_d2 + 2V0 - 2VT) (≤ 1),
+    ``identity_ratio`` (= 1 up to the integration error) and the final errors.
+    """
+    d = law.design
+    n = arm.n
+    T21, T22, Rm = d.T21, d.T22, d.R
+    Rinv = d.Rinv
+    disturbance = disturbance or (lambda t, q, v, e, de, law: np.zeros(n))
+
+    def where(q, v, r):
+        return (r.q, r.dq) if law.evaluate_at == "reference" else (q, v)
+
+    steps = round(duration / step)
+    grid = np.arange(2 * steps + 1) * (step / 2)  # RK4 stage times, tabulated once
+    refs = _tabulate(reference, grid)
+
+    def rhs(k, x):
+        t = grid[k]
+        q, v = x[:n], x[n:2 * n]
+        r = refs[k]
+        e, de = q - r.q, v - r.dq
+        tau = law.torque(q, v, r)
+        dist = disturbance(t, q, v, e, de, law)
+        a = arm.forward_dynamics(q, v, tau + dist)
+        qa, va = where(q, v, r)
+        M0 = arm_model_M(law, qa)
+        C0 = law.arm.C(qa, va)
+        w = T21 @ e + T22 @ de
+        U = -Rinv @ w
+        dw = T21 @ de + T22 @ (a - r.ddq)
+        d1 = M0 @ dw + C0 @ w - U
+        z2 = float(np.concatenate([e, de]) @ d.Q @ np.concatenate([e, de]) + U @ Rm @ U)
+        dev = d1 - (0.0 if d.is_h2 else d.gamma**-2) * w  # d1 - d1*
+        return np.concatenate([v, a, [z2, float(d1 @ d1), float(dev @ dev)]])
+
+    def V(k, x):
+        q, v = x[:n], x[n:2 * n]
+        r = refs[k]
+        qa, _ = where(q, v, r)
+        return d.storage(arm_model_M(law, qa), q - r.q, v - r.dq)
+
+    r0 = refs[0]
+    e0 = np.zeros(n) if e0 is None else np.asarray(e0, dtype=float)
+    de0 = np.zeros(n) if de0 is None else np.asarray(de0, dtype=float)
+    x = np.concatenate([r0.q + e0, r0.dq + de0, [0.0, 0.0, 0.0]])
+    V0 = V(0, x)
+    for i in range(steps):
+        k1 = rhs(2 * i, x)
+        k2 = rhs(2 * i + 1, x + step / 2 * k1)
+        k3 = rhs(2 * i + 1, x + step / 2 * k2)
+        k4 = rhs(2 * i + 2, x + step * k3)
+        x = x + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    t = float(grid[-1])
+    VT = V(2 * steps, x)
+    int_z2, int_d2, int_dev2 = float(x[2 * n]), float(x[2 * n + 1]), float(x[2 * n + 2])
+    # H2 (γ = ∞): no attenuation term; the identity is ∫‖z‖² = 2V0 - 2VT when d1 = 0.
+    g2 = 0.0 if d.is_h2 else d.gamma**2
+    bound = g2 * int_d2 + 2 * V0 - 2 * VT
+    r = refs[-1]
+    return {"gamma": d.gamma, "int_z2": int_z2, "int_d2": int_d2, "int_dev2": int_dev2, "V0": V0, "VT": VT,
+            "bound": bound, "ratio": int_z2 / bound,
+            "identity_ratio": (int_z2 + g2 * int_dev2) / bound if not d.is_h2 else int_z2 / bound,
+            "final_error": x[:n] - r.q, "duration": t}
+
+
+def _tabulate(reference, ts) -> list:
+    """ReferenceSamples at the times ``ts`` (vectorised when the reference offers ``sample``)."""
+    from flexarm.signals import ReferenceSample
+
+    if not hasattr(reference, "sample"):
+        return [reference(float(t)) for t in ts]
+    tab = reference.sample(ts)
+    return [ReferenceSample(float(t), tab["q"][k], tab["dq"][k], tab["ddq"][k], tab["d3q"][k], tab["d4q"][k])
+            for k, t in enumerate(ts)]
+
+
+def arm_model_M(law: RigidHinf, q) -> np.ndarray:
+    """M0 as the rigid law uses it (M + Jm for a FlexibleJointArm model)."""
+    return law.arm.M(q) + law.J_add
+
+
+def robust_bounds(bounds, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(ρ̄_J, ρ̄_D, ρ̄_K), each (n,), from a :class:`~flexarm.flexjoint.uncertainty.Bounds` (6.5:
+    ρ̄2 = (ΔJm1, ΔDm1, ΔJm2, ΔDm2), ρ̄k = (ΔKs1, ΔKs2)) or a mapping with those keys."""
+    delta = getattr(bounds, "delta", bounds)
+    out = []
+    for key in ("rotor_inertia", "motor_damping", "stiffness"):
+        val = np.broadcast_to(np.asarray(delta.get(key, 0.0), dtype=float), (n,)).copy()
+        if not np.all(np.isfinite(val)) or np.any(val < 0):
+            raise ConfigError(f"bounds: delta of {key} must be finite and >= 0, got {val}")
+        out.append(val)
+    return out[0], out[1], out[2]
+
+
+class FlexibleHinf(Law):
+    """Robust H∞ law for arms with flexible joints, (6.4.3) + (6.4.6) or (6.4.13) (see module docstring).
+
+    Parameters
+    ----------
+    model : FlexibleJointArm
+        Nominal model (M0, C0, D0, G0, Jm0, Dm0, Ks0), e.g. ``thesis.scara2_nominal()``.
+    design : HinfDesign
+        Link-subsystem design (T21, T22, R).
+    kp : float or (n,)
+        Motor gain K_p [N m s/rad] on s_m (the thesis gives none; see :func:`kp_rule`).
+    feedback : "link" or "motor"
+        "link": (6.4.6), W e_l with link measurements; "motor": (6.4.13), W e_m, motor encoders only.
+    bounds : Bounds or mapping, optional
+        Uncertainty half-widths of rotor_inertia, motor_damping, stiffness (per joint) for t_m, t_k;
+        None: no robust terms.
+    robust : "boundary", "sign" or "none"
+        Form of the robust terms (boundary layer, literal discontinuous switch, none).
+    boundary : float or (n,)
+        Boundary-layer width φ on s_m [rad/s] for ``robust="boundary"``.
+    """
+
+    def __init__(self, model: FlexibleJointArm, design: HinfDesign, *, kp, feedback: str = "link", bounds=None,
+                 robust: str = "boundary", boundary=0.05):
+        if not isinstance(model, FlexibleJointArm):
+            raise ConfigError(f"model must be a FlexibleJointArm, got {type(model).__name__}")
+        if feedback not in ("link", "motor"):
+            raise ConfigError(f"feedback must be 'link' or 'motor', got {feedback!r}")
+        if robust not in ROBUST_FORMS:
+            raise ConfigError(f"robust must be one of {ROBUST_FORMS}, got {robust!r}")
+        self.model, self.n = model, model.n
+        self.design = _check_design(design, model.n)
+        self.link = _LinkHinf(self.design)
+        self.kp = gain(kp, model, "kp")
+        self.feedback = feedback
+        self.measures = frozenset({"q1", "v1", "q2", "v2"} if feedback == "link" else {"q2", "v2"})
+        self.robust = robust if bounds is not None else "none"
+        if bounds is not None:
+            self.rho_J, self.rho_D, self.rho_K = robust_bounds(bounds, model.n)
+        else:
+            z = np.zeros(model.n)
+            self.rho_J, self.rho_D, self.rho_K = z, z, z
+        self.phi = gain(boundary, model, "boundary")
+        self._last: dict = {}
+
+    # ------------------------------------------------------------------ (6.4.3)
+    def motor_reference(self, ref):
+        """q2d, q̇2d, q̈2d of (6.4.3) and τ_ff = Ks0 (q2d - q1d), along the reference only."""
+        arm, D0 = self.model.arm, self.model.link_damping
+
+        def tau_ff(s, q, v):
+            a = ref.ddq + s * ref.d3q + 0.5 * s * s * ref.d4q
+            return arm.inverse_dynamics(q, v, a, damping=D0)
+
+        tau, dtau, ddtau = derivatives_along(tau_ff, ref.q, ref.dq, ref.ddq, ref.d3q)
+        return desired_motor_trajectory(ref, tau, dtau, ddtau, self.model.stiffness), tau
+
+    def robust_terms(self, s_m, ddq_rm, dq_rm, dq_kd) -> np.ndarray:
+        """t_m + t_k (per joint), 6.5's component-wise form, literal or with boundary layer."""
+        if self.robust == "none":
+            return np.zeros(self.n)
+        amp = self.rho_J * np.abs(ddq_rm) + self.rho_D * np.abs(dq_rm) + self.rho_K * np.abs(dq_kd)
+        sw = np.sign(s_m) if self.robust == "sign" else np.clip(s_m / self.phi, -1.0, 1.0)
+        return amp * sw
+
+    def torque(self, q1, v1, q2, v2, ref) -> np.ndarray:
+        """The law from the state (q1, v1 ignored by the motor-only law) and a ReferenceSample."""
+        m = self.model
+        mt, tau = self.motor_reference(ref)
+        K = self.link.K
+        em1, em2 = q2 - mt.q, v2 - mt.dq
+        s_m = em2 + K @ em1
+        dq_rm = mt.dq - K @ em1
+        ddq_rm = mt.ddq - K @ em2
+        if self.feedback == "link":
+            e, de = q1 - ref.q, v1 - ref.dq
+        else:
+            e, de = em1, em2
+        M0, C0 = m.arm.M(ref.q), m.arm.C(ref.q, ref.dq)
+        We = self.link.W(M0, C0, e, de)
+        t = self.robust_terms(s_m, ddq_rm, dq_rm, mt.q - ref.q)
+        u = m.rotor_inertia * ddq_rm + m.motor_damping * dq_rm + tau - self.kp * s_m - We - t
+        self._last = {"q2d": mt.q, "s_m": s_m, "t_robust": t}
+        return u
+
+    def __call__(self, t, y, ref):
+        if self.feedback == "link":
+            return self.torque(y.q1, y.v1, y.q2, y.v2, ref)
+        return self.torque(None, None, y.q2, y.v2, ref)
+
+    def internals(self):
+        return self._last
+
+
+# ----------------------------------------------------------------------------- linearised loop, K_p rule
+def continuous_loop_matrix(plant: FlexibleJointArm, law, ref_sample, x=None, eps: float = 1e-6) -> np.ndarray:
+    """A = ∂/∂x [f(x, law(x))] of the continuous closed loop (no sampling) at x (default: on the
+    reference, motor at the nominal q2d), by central differences; (4n, 4n)."""
+    n = plant.n
+    if x is None:
+        q2d = law.motor_reference(ref_sample)[0] if hasattr(law, "motor_reference") else None
+        x = plant.state(ref_sample.q, ref_sample.dq, None if q2d is None else q2d.q,
+                        ref_sample.dq if q2d is None else q2d.dq)
+
+    def f(z):
+        y = Measurement(ref_sample.t, {"q1": z[:n], "v1": z[n:2 * n], "q2": z[2 * n:3 * n], "v2": z[3 * n:]})
+        return plant.dynamics(z, law(ref_sample.t, y, ref_sample), ref_sample.t)
+
+    A = np.empty((4 * n, 4 * n))
+    for i in range(4 * n):
+        h = eps * max(1.0, abs(x[i]))
+        zp, zm = x.copy(), x.copy()
+        zp[i] += h
+        zm[i] -= h
+        A[:, i] = (f(zp) - f(zm)) / (2 * h)
+    return A
+
+
+def continuous_abscissa(plant, law, ref_sample) -> float:
+    """max Re λ of :func:`continuous_loop_matrix` (< 0: the continuous linearised loop is stable)."""
+    return float(np.linalg.eigvals(continuous_loop_matrix(plant, law, ref_sample)).real.max())
+
+
+#: Grid of K_p / R⁻¹ ratios searched by :func:`kp_rule`.
+KP_GRID = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0)
+KP_RULE = ("K_p = c·R⁻¹ (scalar, both joints) with c from KP_GRID maximising the stability margin -max Re λ of "
+           "the continuous closed loop linearised on the nominal model at 9 points of the reference; "
+           "within 2 % of the best margin the smallest c wins (cheaper to sample)")
+
+
+def kp_rule(model: FlexibleJointArm, design: HinfDesign, reference, *, feedback: str = "link", bounds=None,
+            points: int = 9, grid=KP_GRID) -> tuple[float, float]:
+    """The documented K_p choice (:data:`KP_RULE`): returns (K_p, margin [1/s]).
+
+    The thesis gives no K_p. With link information the non-collocated feedback W e_l acts on the motor
+    and destabilises the joint mode unless K_p damps it: the continuous loop needs K_p above about
+    1.4-1.9 R⁻¹ on the SCARA; too large a K_p ties the motor rigidly and leaves the link mode lightly
+    damped again. The margin is computed on the *nominal* model (the controller never sees the truth).
+    """
+    rinv = float(np.mean(np.diag(design.Rinv)))
+    ts = np.linspace(0.0, reference.duration, points)
+    samples = [reference(float(t)) for t in ts]
+    best = []
+    for c in grid:
+        law = FlexibleHinf(model, design, kp=c * rinv, feedback=feedback, bounds=bounds)
+        margin = -max(continuous_abscissa(model, law, r) for r in samples)
+        best.append((margin, c))
+    top = max(m for m, _ in best)
+    c = min(c for m, c in best if m >= top - 0.02 * abs(top))
+    return c * rinv, next(m for m, cc in best if cc == c)
+
+
+def sampled_check(plant, make_law, reference, sample_time: float, *, t_points=(0.01, 0.1, 0.2)) -> float:
+    """max spectral radius of :func:`flexarm.analysis.sampled_stability` over ``t_points`` (inf when the
+    loop diverges before a point). ``make_law()`` builds a fresh law."""
+    from flexarm.analysis import sampled_stability
+    from flexarm.errors import DivergenceError
+
+    worst = 0.0
+    for t in t_points:
+        try:
+            rho = sampled_stability(plant, make_law(), reference, sample_time=sample_time, t=t).spectral_radius
+        except DivergenceError:
+            return math.inf
+        worst = max(worst, rho)
+        if worst >= 1.0:
+            break
+    return worst
+
+
+def slowest_sample_time(plant, make_law, reference, *, start: float, factor: float = 1.05, max_steps: int = 80,
+                        t_points=(0.01, 0.1, 0.2)) -> float:
+    """Largest sample time the sampled-data check accepts, scanning upward from ``start`` (which must
+    pass) in steps of ``factor`` until the first failure; returns the last accepted T.
+
+    A scan rather than a bisection: near the edge the spectral radius is not monotone in T (the
+    linearisation points k·T move with T), and a bisection between a stable and an unstable T can land
+    on a stable island above the first instability."""
+    if sampled_check(plant, make_law, reference, start, t_points=t_points) >= 1.0:
+        raise ConfigError(f"the sampled-data loop is already unstable at start = {start} s")
+    T = start
+    for _ in range(max_steps):
+        if sampled_check(plant, make_law, reference, T * factor, t_points=t_points) >= 1.0:
+            return T
+        T *= factor
+    return T
+
+
+__all__ = ["KP_RULE", "FlexibleHinf", "RigidH2", "RigidHinf", "continuous_abscissa", "continuous_loop_matrix",
+           "kp_rule", "l2_gain_run", "robust_bounds", "sampled_check", "slowest_sample_time"]
+
