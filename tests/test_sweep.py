@@ -75,3 +75,17 @@ def test_run_sample_row_layout():
     row = run_sample(square_mismatch, {"law": "pd", "duration": 0.1}, index=4)
     assert row["index"] == 4 and row["p.law"] == "pd" and row["status"] == "ok"
     assert {"max_link_error_deg.j1", "max_link_error_deg.j2", "max_cartesian_error_m", "rms_du.j2"} <= set(row)
+
+
+def interrupting_case(sample):
+    if sample.get("stop"):
+        raise KeyboardInterrupt
+    return square_mismatch(sample)
+
+
+def test_ctrl_c_keeps_the_finished_rows():
+    samples = [{"law": "pd", "duration": 0.1}, {"law": "pd", "duration": 0.1, "stop": True},
+               {"law": "pd", "duration": 0.1}]
+    rows = sweep(interrupting_case, samples, in_process=True, progress=False)
+    assert list(rows["status"]) == ["ok", "cancelled", "cancelled"]
+    assert rows.loc[0, "max_link_error_deg.j1"] > 0 and "interrupted" in rows.loc[1, "error"]

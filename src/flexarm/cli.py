@@ -209,7 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-html", action="store_true", help="skip the Meshcat HTML")
     r.set_defaults(func=cmd_run)
     w = sub.add_parser("sweep", help="Monte Carlo over mismatched models on the SCARA square (Dask)")
-    w.add_argument("--law", default="pd,computed_torque", help="comma-separated laws to compare")
+    w.add_argument("--law", default="pd,computed_torque,robust,tracking,adaptive",
+                   help="comma-separated laws to compare (see flexarm.scenarios.studies)")
     w.add_argument("--samples", type=int, default=200, help="models drawn per law")
     w.add_argument("--spread", type=float, default=0.5, help="relative spread of every model parameter (0.5 = ±50%%)")
     w.add_argument("--seed", type=int, default=1)

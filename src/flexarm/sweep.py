@@ -7,7 +7,8 @@
 ``case(sample) -> Scenario`` builds the run from one sample (a dict); it must be importable by the
 workers (a module-level function: Dask pickles it by reference). Every sample becomes one row of the
 returned ``pandas.DataFrame``: the sample's parameters (``p.<name>``), ``status`` ("ok", "diverged",
-"error", "crashed"), ``t_fail`` for diverged runs, ``error`` (the message) and the flattened metrics
+"error", "crashed", or "cancelled" after Ctrl-C, which keeps every finished row), ``t_fail`` for
+diverged runs, ``error`` (the message) and the flattened metrics
 (``max_link_error_deg.j1``, ...). Failures never stop the sweep and never drop a row.
 
 Reproducibility: samples are drawn in the caller, before any work is distributed, and each row
@@ -100,16 +101,22 @@ def sweep(case: Callable, samples: Iterable[Mapping], *, client=None, n_workers:
     if save is not None:
         Path(save).mkdir(parents=True, exist_ok=True)
     serial = in_process if in_process is not None else (client is None and len(samples) <= IN_PROCESS_MAX)
-    if serial:
-        rows = []
-        for i, s in enumerate(_bar(samples, progress)):
-            rows.append(run_sample(case, s, i, save))
-    else:
-        rows = _distributed(case, samples, client, n_workers, save, progress)
+    rows: list[dict] = []
+    try:
+        if serial:
+            for i, s in enumerate(_bar(samples, progress)):
+                rows.append(run_sample(case, s, i, save))
+        else:
+            _distributed(case, samples, client, n_workers, save, progress, rows)
+    except KeyboardInterrupt:  # Ctrl-C: keep the finished rows, mark the others
+        done = {r["index"] for r in rows}
+        rows += [{"index": i, **{f"p.{k}": v for k, v in s.items()}, "status": "cancelled", "t_fail": np.nan,
+                  "error": "interrupted (KeyboardInterrupt) before this sample finished"}
+                 for i, s in enumerate(samples) if i not in done]
     return pd.DataFrame(rows).sort_values("index").reset_index(drop=True)
 
 
-def _distributed(case, samples, client, n_workers, save, progress) -> list[dict]:
+def _distributed(case, samples, client, n_workers, save, progress, rows: list[dict]) -> None:
     from dask.distributed import Client, LocalCluster, as_completed
 
     own = None
@@ -123,7 +130,6 @@ def _distributed(case, samples, client, n_workers, save, progress) -> list[dict]
         futures = [client.submit(run_sample, case, s, i, save, pure=False, key=f"flexarm-sample-{i}-{id(samples)}")
                    for i, s in enumerate(samples)]
         index_of = {f.key: i for i, f in enumerate(futures)}
-        rows = []
         for fut in _bar(as_completed(futures), progress, total=len(futures)):
             i = index_of[fut.key]
             try:
@@ -131,7 +137,6 @@ def _distributed(case, samples, client, n_workers, save, progress) -> list[dict]
             except Exception as exc:  # the worker died (KilledWorker) or the task could not run
                 rows.append({"index": i, **{f"p.{k}": v for k, v in samples[i].items()}, "status": "crashed",
                              "t_fail": np.nan, "error": f"{type(exc).__name__}: {exc}"})
-        return rows
     finally:
         if own is not None:
             client.close()

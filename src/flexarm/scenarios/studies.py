@@ -1,38 +1,81 @@
 """Case functions for sweeps (:func:`flexarm.sweep.sweep`): one sample dict -> one Scenario.
 
 They live in the package so that Dask workers can import them.
+
+The Monte Carlo study of the SCARA square (issue: robustness over mismatched models) draws, per sample,
+a model within ±``spread`` of Table 2.2 and builds each law from it, following each chapter's
+assumptions about what is known:
+
+==================  ==========================================================  ========================
+law                 what                                                        mismatched in the model
+==================  ==========================================================  ========================
+``pd``              motor PD of 5.7 (only the gear ratios are used)             (nothing it uses)
+``computed_torque`` rigid computed torque on motor encoders (2.2.7)             every parameter
+``robust``          ch4 robust law, ρ = 50 % per parameter, γ1 = 10             every parameter
+``tracking``        ch5 sliding-observer tracking (working gains, 2 ms)         link parameters (A5.3)
+``adaptive``        ch5 adaptive tracking (working configuration)               link parameters (A5.3)
+==================  ==========================================================  ========================
 """
 
 from __future__ import annotations
 
-from flexarm.control import MotorPD, RigidComputedTorque
+import numpy as np
+
+from flexarm.control import MotorPD, RigidComputedTorque, RobustController
 from flexarm.errors import ConfigError
 from flexarm.flexjoint import thesis
 from flexarm.scenarios import Scenario
 from flexarm.trajectories import cartesian_square
 
-LAWS = ("pd", "computed_torque")
+LAWS = ("pd", "computed_torque", "robust", "tracking", "adaptive")
+T = 0.002
+
+
+def _model(plant, spread: float, seed: int, link_only: bool):
+    if spread <= 0:
+        return plant
+    only = ("link_inertia", "link_damping") if link_only else None
+    return plant.perturbed(spread, seed=seed, only=only)
+
+
+def _law(law: str, plant, model, ref, scale: float):
+    if law == "pd":
+        return MotorPD(model, kp=100.0, kv=2.0 * scale)
+    if law == "computed_torque":
+        return RigidComputedTorque(model, kp=900.0, kv=60.0 * scale, feedback="motor")
+    if law == "robust":
+        return RobustController(model, sample_time=T, lam=10.0, kd1=40.0 * scale, kd2=40.0 * scale,
+                                relative_bounds={"stiffness": 0.5, "link": 0.5, "motor": 0.5}, gamma1=10.0)
+    from flexarm.scenarios import ch5
+
+    P = model.parameterization(drop_zero=True).values[2:7]  # the model's [ZZ1R, MX2, ZZ2, D1, D2]
+    if law == "tracking":
+        return ch5.working_law(plant, P=P)
+    lower, upper = ch5._box(plant)  # A5.5: ±50 % of the truth, known a priori
+    P0 = np.clip(P, lower, upper)
+    qs = ref.sample(np.linspace(0.0, ref.duration, 41))["q"]
+    worst = qs[[np.argmin(qs[:, 1]), np.argmax(qs[:, 1])]]
+    opts = {**ch5.ADAPTIVE, "rho": (0.0, 0.0, 0.0, 0.0), "observer_gains": ch5.ADAPTIVE_OBSERVER,
+            "min_inertia": 0.5 * ch5.LinkModel(plant, P0).check_positive(qs), "consistency_configurations": worst}
+    return ch5.adaptive_law(plant, P0, lower, upper, configurations=qs, **opts)
 
 
 def square_mismatch(sample: dict) -> Scenario:
-    """The SCARA square (Table 2.2 truth) with a law built from a model drawn within ±``spread`` of
-    every parameter (``seed``); optional ``sample_time`` [s], ``duration`` [s] and ``gain_scale``
-    (multiplies the law's velocity gain, to provoke sampled-data instability).
+    """The SCARA square (Table 2.2 truth) with a law built from a model drawn within ±``spread``.
 
-    Keys: ``law`` in :data:`LAWS`, ``spread`` (relative, e.g. 0.5), ``seed`` (int).
+    Keys: ``law`` in :data:`LAWS` (default "pd"), ``spread`` (relative, e.g. 0.5), ``seed`` (int); optional
+    ``laps`` (default 1), ``duration`` [s] and ``gain_scale`` (multiplies the law's velocity gain, to
+    provoke sampled-data instability).
     """
     law = sample.get("law", "pd")
     if law not in LAWS:
         raise ConfigError(f"law must be one of {LAWS}, got {law!r}")
     plant = thesis.scara2()
-    spread = float(sample.get("spread", 0.0))
-    model = plant.with_uncertainty(spread, seed=int(sample.get("seed", 0))) if spread > 0 else plant
-    scale = float(sample.get("gain_scale", 1.0))
-    if law == "pd":
-        ctl = MotorPD(model, kp=100.0, kv=2.0 * scale)
-    else:
-        ctl = RigidComputedTorque(model, kp=900.0, kv=60.0 * scale, feedback="motor")
-    settings = {"sample_time": float(sample.get("sample_time", 0.002))}
+    ref = cartesian_square(profile="literal", laps=int(sample.get("laps", 1)))
+    model = _model(plant, float(sample.get("spread", 0.0)), int(sample.get("seed", 0)),
+                   link_only=law in ("tracking", "adaptive"))
+    ctl = _law(law, plant, model, ref, float(sample.get("gain_scale", 1.0)))
+    settings = {"sample_time": T}
     if "duration" in sample:
         settings["duration"] = float(sample["duration"])
-    return Scenario(f"square_mismatch[{law}]", plant, ctl, cartesian_square(profile="literal"), settings)
+    return Scenario(f"square_mismatch[{law}]", plant, ctl, ref, settings)
