@@ -86,3 +86,17 @@ def test_run_rejects_non_positive_times(tmp_path, capsys, flag, value):
     assert info.value.code == 2
     assert f"argument {flag}: must be a finite time > 0 [s], got {value}" in capsys.readouterr().err
     assert not (tmp_path / "ch5.square_pd").exists()
+
+
+def test_sweep_command_writes_table_summary_and_plot(tmp_path, capsys):
+    import json
+
+    from flexarm.cli import main
+
+    rc = main(["sweep", "--law", "pd,robust", "--samples", "2", "--duration", "0.1", "--out", str(tmp_path),
+               "--json"])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["pd"]["runs"] == 2 and summary["robust"]["ok"] == 2
+    assert (tmp_path / "table.csv").exists() and (tmp_path / "sweep.png").exists()
+    assert json.loads((tmp_path / "summary.json").read_text()) == summary

@@ -4,12 +4,12 @@ The Meshcat part (:mod:`flexarm.viz.meshcat_viz`) is imported on first use, so i
 ``flexarm.viz`` for figures does not pay for meshcat and Pinocchio's visualisers.
 """
 
-from flexarm.viz.figures import result_figure
+from flexarm.viz.figures import result_figure, sweep_figure
 
 _MESHCAT = ("MeshcatView", "RecordingWindow", "animate", "default_viewer", "recording_viewer", "save_html", "show",
             "start_server")
 
-__all__ = ["result_figure", *_MESHCAT]
+__all__ = ["result_figure", "sweep_figure", *_MESHCAT]
 
 
 def __getattr__(name):
