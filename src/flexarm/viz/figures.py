@@ -45,19 +45,21 @@ def result_figure(res):
 
 
 def sweep_figure(table, metric: str = "max_cartesian_error_m", by: str = "p.law"):
-    """Success rate and the distribution of ``metric`` per group (e.g. per law) of a sweep table."""
+    """Success rate and the distribution of ``metric`` (box plot, log scale) per group of a sweep table."""
     groups = sorted(table[by].unique()) if by in table else [None]
-    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 3.6), constrained_layout=True)
-    rates, labels = [], []
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 3.8), constrained_layout=True)
+    rates, labels, data = [], [], []
     for g in groups:
         sub = table if g is None else table[table[by] == g]
         ok = sub[sub["status"] == "ok"]
         rates.append(100.0 * len(ok) / max(len(sub), 1))
-        labels.append(str(g))
-        if len(ok) and metric in ok:
-            ax1.hist(ok[metric].astype(float), bins=30, alpha=0.6, label=f"{g} (n={len(ok)})")
+        labels.append(f"{g}\n(n={len(sub)})")
+        data.append(ok[metric].astype(float).to_numpy() if metric in ok else np.zeros(0))
     ax0.bar(labels, rates, color="tab:blue")
     ax0.set(title="success rate (status ok)", ylabel="%", ylim=(0, 105))
-    ax1.set(title=f"distribution of {metric} over successful runs", xlabel=metric, ylabel="runs")
-    ax1.legend(fontsize=7)
+    ax1.boxplot([d if d.size else [np.nan] for d in data], tick_labels=labels, whis=(5, 95), showfliers=True)
+    ax1.set_yscale("log")
+    ax1.set(title="successful runs (whiskers 5-95 %)", ylabel=metric)
+    for ax in (ax0, ax1):
+        ax.tick_params(axis="x", labelsize=7)
     return fig
