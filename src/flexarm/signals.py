@@ -45,6 +45,23 @@ class ReferenceSample:
         """The k-th time derivative of q1d, k = 0..4."""
         return (self.q, self.dq, self.ddq, self.d3q, self.d4q)[k]
 
+    def shifted(self, dt: float) -> ReferenceSample:
+        """The reference at t + dt by its 4th-order Taylor expansion: exact in every derivative up to q1d⁽⁴⁾
+        at dt = 0, which is all :func:`flexarm.control._common.derivatives_along` needs when a law
+        differentiates its desired motor trajectory along the predicted motion."""
+        if dt == 0.0:
+            return self
+        d1, d2, d3, d4 = dt, dt * dt / 2, dt**3 / 6, dt**4 / 24
+        return ReferenceSample(
+            self.t + dt,
+            self.q + d1 * self.dq + d2 * self.ddq + d3 * self.d3q + d4 * self.d4q,
+            self.dq + d1 * self.ddq + d2 * self.d3q + d3 * self.d4q,
+            self.ddq + d1 * self.d3q + d2 * self.d4q,
+            self.d3q + d1 * self.d4q,
+            self.d4q,
+            self.x,
+        )
+
 
 @runtime_checkable
 class Reference(Protocol):

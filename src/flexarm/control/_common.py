@@ -9,8 +9,36 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flexarm.errors import ConfigError
 from flexarm.flexjoint.model import per_joint
 from flexarm.signals import Measurement, ReferenceSample
+
+#: How a law obtains the derivatives of its desired motor trajectory: backward differences at the sample
+#: rate (what the thesis did) or analytically along the model-predicted link motion.
+DERIVATIVE_MODES = ("digital", "analytic")
+
+
+def check_sample_time(sample_time) -> float:
+    """A finite sample time > 0 [s] as float, or ConfigError."""
+    if not (isinstance(sample_time, (int, float, np.floating)) and np.isfinite(sample_time) and sample_time > 0):
+        raise ConfigError(f"sample_time must be a finite number > 0 [s], got {sample_time!r}")
+    return float(sample_time)
+
+
+def check_mode(derivatives: str) -> str:
+    """``derivatives`` in :data:`DERIVATIVE_MODES`, or ConfigError."""
+    if derivatives not in DERIVATIVE_MODES:
+        raise ConfigError(f"derivatives must be one of {DERIVATIVE_MODES}, got {derivatives!r}")
+    return derivatives
+
+
+def check_same_arm(model, other, label: str) -> None:
+    """``other`` (a model, or None) has the same joints as ``model``, or ConfigError naming ``label``."""
+    if other is None:
+        return
+    if other.n != model.n or tuple(other.arm.joint_names) != tuple(model.arm.joint_names):
+        raise ConfigError(f"{label} must have the same joints as model ({list(model.arm.joint_names)}), "
+                          f"got {list(other.arm.joint_names)}")
 
 
 def gain(value, model, name: str, *, positive: bool = True) -> np.ndarray:

@@ -63,47 +63,15 @@ import numpy as np
 from flexarm.control._common import (
     BackwardDifference,
     Law,
+    check_mode,
+    check_same_arm,
+    check_sample_time,
     derivatives_along,
     desired_motor_trajectory,
     gain,
     link_jet,
 )
 from flexarm.errors import ConfigError
-from flexarm.signals import ReferenceSample
-
-DERIVATIVE_MODES = ("digital", "analytic")
-
-
-# ----------------------------------------------------------------------------- helpers shared with robust.py
-def advance(ref: ReferenceSample, dt: float) -> ReferenceSample:
-    """The reference at t + dt by its Taylor expansion to the 4th derivative (exact for the needed
-    orders: derivatives_along differentiates q̈r1 at most twice, which needs q1d⁽⁴⁾)."""
-    if dt == 0.0:
-        return ref
-    q = ref.q + dt * (ref.dq + dt / 2 * (ref.ddq + dt / 3 * (ref.d3q + dt / 4 * ref.d4q)))
-    dq = ref.dq + dt * (ref.ddq + dt / 2 * (ref.d3q + dt / 3 * ref.d4q))
-    ddq = ref.ddq + dt * (ref.d3q + dt / 2 * ref.d4q)
-    return ReferenceSample(ref.t + dt, q, dq, ddq, ref.d3q + dt * ref.d4q, ref.d4q)
-
-
-def check_sample_time(sample_time) -> float:
-    if not (isinstance(sample_time, (int, float)) and np.isfinite(sample_time) and sample_time > 0):
-        raise ConfigError(f"sample_time must be a finite number > 0 [s], got {sample_time!r}")
-    return float(sample_time)
-
-
-def check_mode(derivatives: str) -> str:
-    if derivatives not in DERIVATIVE_MODES:
-        raise ConfigError(f"derivatives must be one of {DERIVATIVE_MODES}, got {derivatives!r}")
-    return derivatives
-
-
-def check_same_arm(model, other, label: str) -> None:
-    if other is None:
-        return
-    if other.n != model.n or tuple(other.arm.joint_names) != tuple(model.arm.joint_names):
-        raise ConfigError(f"{label} must have the same joints as model ({list(model.arm.joint_names)}), "
-                          f"got {list(other.arm.joint_names)}")
 
 
 def parameter_vector(value, names: tuple[str, ...], label: str, *, default=None, positive: bool = False,
@@ -310,7 +278,7 @@ class AdaptiveController(Law):
             r1 = pl.size
 
             def fn(dt, q1t, v1t):
-                Yt, s1t = self._link_terms(advance(ref, dt), q1t, v1t)
+                Yt, s1t = self._link_terms(ref.shifted(dt), q1t, v1t)
                 return np.concatenate([Yt.ravel(), s1t])
 
             F, dF, ddF = derivatives_along(fn, q1, v1, a1, j1)

@@ -47,12 +47,15 @@ import numpy as np
 from flexarm.control._common import (
     BackwardDifference,
     Law,
+    check_mode,
+    check_same_arm,
+    check_sample_time,
     derivatives_along,
     desired_motor_trajectory,
     gain,
     link_jet,
 )
-from flexarm.control.adaptive import advance, check_mode, check_same_arm, check_sample_time, parameter_vector
+from flexarm.control.adaptive import parameter_vector
 from flexarm.errors import ConfigError
 
 
@@ -234,7 +237,7 @@ class RobustController(Law):
             a1, j1 = link_jet(self.jet_model, q1, v1, q2, v2)
 
             def fn(dt, q1t, v1t):
-                tau_t, ks_t, *_ = self._row1(t + dt, advance(ref, dt), q1t, v1t)
+                tau_t, ks_t, *_ = self._row1(t + dt, ref.shifted(dt), q1t, v1t)
                 return np.concatenate([tau_t, ks_t])
 
             F, dF, ddF = derivatives_along(fn, q1, v1, a1, j1, h=self.fd_step)

@@ -49,7 +49,15 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from flexarm.control._common import BackwardDifference, Law, derivatives_along, gain, link_jet
+from flexarm.control._common import (
+    BackwardDifference,
+    Law,
+    check_mode,
+    check_sample_time,
+    derivatives_along,
+    gain,
+    link_jet,
+)
 from flexarm.errors import ConfigError
 from flexarm.observers.robust_sliding import RobustBounds, RobustSlidingObserver, parameter_box, robust_bounds
 from flexarm.observers.sliding import LinkModel, SlidingObserver
@@ -75,23 +83,6 @@ def thesis_gains(model, K4_over_Ks: float = 1.0, K3_over_Ks: float = 5.0) -> dic
     return {"K1": 1.0, "K2": 50.0, "K3": K3_over_Ks * model.stiffness, "K4": K4_over_Ks * model.stiffness}
 
 
-def shifted(ref: ReferenceSample, tau: float) -> ReferenceSample:
-    """The reference at t + τ by its 4th-order Taylor expansion (exact derivatives up to q1d⁽⁴⁾ at τ = 0,
-    which is all :func:`derivatives_along` needs for θ̇d and θ̈d)."""
-    if tau == 0.0:
-        return ref
-    t2, t3, t4 = tau * tau / 2, tau**3 / 6, tau**4 / 24
-    return ReferenceSample(
-        ref.t + tau,
-        ref.q + tau * ref.dq + t2 * ref.ddq + t3 * ref.d3q + t4 * ref.d4q,
-        ref.dq + tau * ref.ddq + t2 * ref.d3q + t3 * ref.d4q,
-        ref.ddq + tau * ref.d3q + t2 * ref.d4q,
-        ref.d3q + tau * ref.d4q,
-        ref.d4q,
-        ref.x,
-    )
-
-
 class _ArmView:
     """``forward_dynamics`` of a :class:`LinkModel` with the interface :func:`link_jet` expects."""
 
@@ -115,12 +106,8 @@ class _Tracking(Law):
         self.K2 = gain(K2, model, "K2")
         self.K3 = gain(K3, model, "K3")
         self.K4 = gain(K4, model, "K4")
-        if derivatives not in ("analytic", "digital"):
-            raise ConfigError(f"derivatives must be 'analytic' or 'digital', got {derivatives!r}")
-        self.derivatives = derivatives
-        if not (isinstance(sample_time, (int, float)) and np.isfinite(sample_time) and sample_time > 0):
-            raise ConfigError(f"sample_time must be a finite number > 0 [s], got {sample_time!r}")
-        self.T = float(sample_time)
+        self.derivatives = check_mode(derivatives)
+        self.T = check_sample_time(sample_time)
         self.links = LinkModel(model, P)  # the law's link parameters P (A5.4) or the estimate P̂
         self.P = self.links.P.copy()
         self.Ks, self.Jm, self.Dm = model.stiffness, model.rotor_inertia, model.motor_damping
@@ -153,7 +140,7 @@ class _Tracking(Law):
         Pdot = np.zeros_like(P) if dP is None else dP
 
         def fn(tau, q, v):
-            return self.theta_d(shifted(ref, tau), q, v, P + tau * Pdot)[0]
+            return self.theta_d(ref.shifted(tau), q, v, P + tau * Pdot)[0]
 
         _, dth, ddth = derivatives_along(fn, q1, v1, a1, j1)
         return th, dth, ddth, Y, s, e
@@ -575,4 +562,4 @@ def lyapunov_along(result, plant, law) -> np.ndarray:
 
 
 __all__ = ["THESIS_GAINS", "THESIS_OBSERVER", "AdaptiveObserverTracking", "FullStateTracking", "ObserverTracking",
-           "RobustBounds", "TrackingConditions", "lyapunov_along", "shifted", "thesis_gains", "tracking_conditions"]
+           "RobustBounds", "TrackingConditions", "lyapunov_along", "thesis_gains", "tracking_conditions"]
