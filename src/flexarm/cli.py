@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-DEFAULT_RUN = ("ch5.square_pd", "ch5.square_computed_torque")
+DEFAULT_RUN = ("ch5.square_pd", "ch5.r2_exact", "ch5.square_computed_torque")
 
 
 def _positive_seconds(text: str) -> float:
@@ -195,7 +195,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="flexarm", description="Motion control of robot arms with flexible joints.")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="run scenarios and write metrics, plots and results")
-    r.add_argument("scenario", nargs="*", help="scenario names (default: the thesis SCARA square baselines)")
+    r.add_argument("scenario", nargs="*",
+                   help="scenario names (default: the SCARA square, PD vs sliding-observer tracking)")
     r.add_argument("--robot", help="custom run: robot name (scara2, one_link, panda, ur5, ...)")
     r.add_argument("--controller", help="custom run: law (see `flexarm controllers`)")
     r.add_argument("--trajectory", choices=("square", "square_smooth", "move"), help="custom run: reference")
