@@ -11,10 +11,12 @@ mode of the linearised plant unless given), or by an adaptive high-accuracy refe
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 from scipy.integrate import solve_ivp
 
 from flexarm.errors import ConfigError
 from flexarm.signals import SIGNALS, Measurement
+from flexarm.sim._native import native_plant
 
 #: RK4 step is chosen so that h·|λ|max <= RK4_STEP_FACTOR (RK4 is stable up to ~2.8; 0.5 keeps the
 #: per-step error of the fastest mode around 1e-4 relative).
@@ -22,9 +24,36 @@ RK4_STEP_FACTOR = 0.5
 
 
 def fastest_mode(plant, reference, points: int = 16) -> float:
-    """max |λ| [1/s] of the linearised plant over ``points`` configurations of the reference."""
+    """max |λ| [1/s] of the linearised plant over ``points`` configurations of the reference.
+
+    The same numbers as ``max(plant.modes(reference(t).q).fastest for t in ts)``, batched: the reference
+    is tabulated at once (``reference.sample``, when it has one) and the state matrices of all points
+    go through one stacked ``solve``/``eigvals`` (the per-point LAPACK calls are the same)."""
     ts = np.linspace(0.0, reference.duration, points)
-    return max(plant.modes(reference(float(t)).q).fastest for t in ts)
+    if hasattr(reference, "sample"):
+        qs = np.asarray(reference.sample(ts)["q"], dtype=float)
+    else:
+        qs = [reference(float(t)).q for t in ts]
+    arm, n = plant.link_arm(), plant.n
+    # (M_f, D_f, K_f) of every point as ``linearized_matrices`` builds them, stacked
+    P = len(qs)
+    Mf, Df, Kf = np.zeros((P, 2 * n, 2 * n)), np.zeros((P, 2 * n, 2 * n)), np.zeros((P, 2 * n, 2 * n))
+    Ks = np.diag(plant.stiffness)
+    Df[:] = np.diag(np.concatenate([plant.link_damping, plant.motor_damping]))
+    Mf[:, n:, n:] = np.diag(plant.rotor_inertia)
+    Kf[:, :n, n:] = -Ks
+    Kf[:, n:, :n] = -Ks
+    Kf[:, n:, n:] = Ks
+    for i, q in enumerate(qs):
+        q = arm.check(q, "q1")
+        Mf[i, :n, :n] = arm.M(q)
+        Kf[i, :n, :n] = Ks + pin.computeGeneralizedGravityDerivatives(arm.model, arm.data, arm.config(q))
+    m2 = 2 * n
+    A = np.zeros((P, 2 * m2, 2 * m2))
+    A[:, :m2, m2:] = np.eye(m2)
+    A[:, m2:, :m2] = -np.linalg.solve(Mf, Kf)
+    A[:, m2:, m2:] = -np.linalg.solve(Mf, Df)
+    return float(np.abs(np.linalg.eigvals(A)).max())
 
 
 def rk4(f, t: float, x: np.ndarray, u: np.ndarray, h: float, m: int) -> np.ndarray:
@@ -37,6 +66,19 @@ def rk4(f, t: float, x: np.ndarray, u: np.ndarray, h: float, m: int) -> np.ndarr
         k4 = f(ti + h, x + h * k3, u)
         x = x + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
     return x
+
+
+def measurement(t: float, values: dict, source: str) -> Measurement:
+    """``Measurement(t, values, source=source)``, built for the hot loop: the declared signals are also
+    set as instance attributes, so reading ``y.q2`` is a plain attribute lookup (reading an undeclared
+    signal still goes through ``Measurement.__getattr__`` and raises MeasurementError)."""
+    meas = _new(Measurement)
+    meas.__dict__.update(values)
+    meas.t, meas.values, meas.source = t, values, source
+    return meas
+
+
+_new = object.__new__
 
 
 class ClosedLoop:
@@ -68,6 +110,8 @@ class ClosedLoop:
         self.T, self.n, self.method = float(sample_time), n, method
         self.disturbances = tuple(disturbances)
         self.f = plant.vector_field(self.disturbances)
+        # The compiled RK4 step (same results as ``rk4`` over ``self.f``) in the plain case; None otherwise.
+        self.native = native_plant(plant, self.disturbances) if method == "rk4" else None
         self.sensors = sensors
         self.chain = sensors.start(plant, self.T)
         self.fastest = fastest_mode(plant, reference)
@@ -82,8 +126,12 @@ class ClosedLoop:
                 raise ConfigError(f"torque_limit must be finite and > 0 per joint, got {torque_limit!r}")
             self.limit = lim
         self.ctl_name = type(controller).__name__
+        self.obs_name = type(observer).__name__ if observer is not None else None
         self.measures = frozenset(controller.measures)
         self.obs_measures = frozenset(observer.measures) if observer is not None else frozenset()
+        self._ctl_keys = tuple(sorted(self.measures))
+        self._obs_keys = tuple(sorted(self.obs_measures))
+        self.needed = frozenset(self.measures | self.obs_measures)
 
     def measurement(self, t: float, y: dict, measures, source: str) -> Measurement:
         return Measurement(t, {s: y[s] for s in measures}, source=source)
@@ -95,18 +143,25 @@ class ClosedLoop:
         q1, v1, q2, v2 = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
         r = self.reference(t) if r is None else r
         y = self.chain.measure(q1, v1, q2, v2)
-        meas = self.measurement(t, y, self.measures, self.ctl_name)
+        u, est = self.decide(k, y, r, first=first)
+        return u, y, r, est
+
+    def decide(self, k: int, y: dict, r, *, first: bool):
+        """Law, saturation and observer at sample k from the sensor values ``y`` (a dict holding at
+        least the declared signals); returns (u, estimate)."""
+        t = k * self.T
+        meas = measurement(t, {s: y[s] for s in self._ctl_keys}, self.ctl_name)
         if first:
             self.controller.reset(t, meas, r)
         u = np.asarray(self.controller(t, meas, r), dtype=float)
-        if u.shape != (n,):
-            raise ConfigError(f"{self.ctl_name} returned u of shape {u.shape}, expected ({n},)")
+        if u.shape != (self.n,):
+            raise ConfigError(f"{self.ctl_name} returned u of shape {u.shape}, expected ({self.n},)")
         if self.limit is not None:
             u = np.clip(u, -self.limit, self.limit)
         est = None
         if self.observer is not None:
-            est = self.observer.update(t, self.measurement(t, y, self.obs_measures, type(self.observer).__name__), u)
-        return u, y, r, est
+            est = self.observer.update(t, measurement(t, {s: y[s] for s in self._obs_keys}, self.obs_name), u)
+        return u, est
 
     def advance(self, k: int, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """The plant state at t_{k+1} from x at t_k with u held."""
@@ -119,6 +174,8 @@ class ClosedLoop:
                 return np.full_like(x, np.nan)
             sol = solve_ivp(f, (t, t + T), x, method="DOP853", rtol=1e-10, atol=1e-12)
             return sol.y[:, -1] if sol.success else np.full_like(x, np.nan)
+        if self.native is not None:
+            return self.native.rk4(x, u, T / self.substeps, self.substeps)[0]
         return rk4(self.f, t, x, u, T / self.substeps, self.substeps)
 
     # --- memory of the loop, as one vector (for the sampled-data stability check)

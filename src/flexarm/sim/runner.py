@@ -7,7 +7,7 @@ import time
 import numpy as np
 
 from flexarm.errors import ConfigError, DivergenceError
-from flexarm.signals import SIGNALS, ReferenceSample
+from flexarm.signals import SIGNALS, Measurement, ReferenceSample
 from flexarm.sim.loop import ClosedLoop
 from flexarm.sim.result import REF_KEYS, Result
 from flexarm.sim.sensors import Sensors
@@ -88,37 +88,92 @@ def simulate(plant, controller, reference, *, duration: float | None = None, sam
     status, failure, wall = "ok", None, time.perf_counter()
     k_done = 0
     _tabulate_reference(reference, t, R, ee_ref)
+    # Hot loop: buffers preallocated, validation done once above. With ideal sensors the law reads views
+    # of the state row (what the sensor chain would hand it) and Y is filled from X after the loop; with
+    # the compiled plant step the next state is written straight into X[k + 1] (divergence checked in C++).
+    native, chain = loop.native, loop.chain
+    ideal = chain.ideal
+    need_a2 = "a2" in loop.needed
+    s1, s2, s3, s4 = slice(0, n), slice(n, 2 * n), slice(2 * n, 3 * n), slice(3 * n, 4 * n)
+    views = [(sig, sl) for sig, sl in zip(("q1", "v1", "q2", "v2"), (s1, s2, s3, s4), strict=True)
+             if sig in loop.needed]
+    new, asarray = object.__new__, np.asarray
+    direct = ideal and observer is None and set(loop._ctl_keys) == loop.needed
+    ctl_name, shape_u, limit = loop.ctl_name, (n,), loop.limit
+    Rq, Rdq, Rddq, Rd3q, Rd4q = (R[key] for key in REF_KEYS)
+    logs = hasattr(controller, "internals") or observer is not None
+    h, m = T / loop.substeps, loop.substeps
+    X[0] = x
+    if native is not None:
+        advance = native.bind(X, U, h, m, runaway)
+    internals_of = getattr(controller, "internals", None)
     try:
         for k in range(N):
-            X[k] = x
-            r = ReferenceSample(t[k], R["q"][k], R["dq"][k], R["ddq"][k], R["d3q"][k], R["d4q"][k],
-                                None if ee_ref is None else ee_ref[k])
-            u, y, r, est = loop.control(k, x, r, first=(k == 0))
-            for s in Y:
-                Y[s][k] = y[s]
-            for name, val in _log_items(controller, est):
-                internals.setdefault(name, []).append(np.array(val, dtype=float))
+            xk = X[k]
+            r = new(ReferenceSample)  # ReferenceSample(t[k], q, dq, ddq, d3q, d4q, x) without the frozen __init__
+            r.__dict__.update({"t": t[k], "q": Rq[k], "dq": Rdq[k], "ddq": Rddq[k], "d3q": Rd3q[k], "d4q": Rd4q[k],
+                               "x": None if ee_ref is None else ee_ref[k]})
+            if ideal:
+                y = {sig: xk[sl] for sig, sl in views}
+                if need_a2:
+                    y["a2"] = np.zeros(n) if k == 0 else (xk[s4] - X[k - 1, s4]) / T  # (5.7)
+            else:
+                y = chain.measure(xk[s1], xk[s2], xk[s3], xk[s4])
+                for sig in Y:
+                    Y[sig][k] = y[sig]
+            if direct:  # loop.decide inlined (ideal sensors, no observer: y holds exactly the law's signals)
+                tk = k * T
+                meas = new(Measurement)  # as loop.measurement builds it
+                meas.__dict__ = {**y, "t": tk, "values": y, "source": ctl_name}
+                if k == 0:
+                    controller.reset(tk, meas, r)
+                u = asarray(controller(tk, meas, r), dtype=float)
+                if u.shape != shape_u:
+                    raise ConfigError(f"{ctl_name} returned u of shape {u.shape}, expected ({n},)")
+                if limit is not None:
+                    u = np.clip(u, -limit, limit)
+                est = None
+            else:
+                u, est = loop.decide(k, y, r, first=(k == 0))
+            if logs:
+                items = internals_of() if internals_of is not None else None
+                if items or est is not None:
+                    for name, val in _log_items(items, est):
+                        internals.setdefault(name, []).append(np.array(val, dtype=float))
             U[k] = u
             k_done = k + 1
-            bad = _divergence(u, 1e300)
-            if bad is not None:
-                status, failure = "diverged", (t[k], "u", bad, f"{loop.ctl_name} returned a non-finite torque")
-                break
-            if k == N - 1:
-                break
-            x_next = loop.advance(k, x, u)
-            bad = _divergence(x_next, runaway)
+            if native is not None:  # checks U[k], steps into X[k + 1] (if any) and checks it, in C++
+                code = advance(k)
+                if code >= 4 * n:
+                    status, failure = "diverged", (t[k], "u", code - 4 * n,
+                                                   f"{loop.ctl_name} returned a non-finite torque")
+                    break
+                if k == N - 1:
+                    break
+                bad = None if code < 0 else code
+            else:
+                bad = _divergence(u, 1e300)
+                if bad is not None:
+                    status, failure = "diverged", (t[k], "u", bad, f"{loop.ctl_name} returned a non-finite torque")
+                    break
+                if k == N - 1:
+                    break
+                x_next = loop.advance(k, xk, u)
+                bad = _divergence(x_next, runaway)
+                if bad is None:
+                    X[k + 1] = x_next
             if bad is not None:
                 why = "the plant state became non-finite or ran away"
                 status, failure = "diverged", (t[k + 1], *_which(bad, n), why)
                 break
-            x = x_next
             if bar is not None:
                 bar.update(1)
     except KeyboardInterrupt:  # Ctrl-C: keep what finished
         status = "interrupted"
     if bar is not None:
         bar.close()
+    if ideal and k_done:
+        _ideal_signals(X[:k_done], Y, n, T)
     wall = time.perf_counter() - wall
     result = _result(plant, controller, loop, t[:k_done], X[:k_done], U[:k_done],
                      {key: v[:k_done] for key, v in R.items()}, {s: v[:k_done] for s, v in Y.items()},
@@ -135,6 +190,16 @@ def simulate(plant, controller, reference, *, duration: float | None = None, sam
             raise DivergenceError(msg, time=float(t_fail), joint=joint, result=result)
         result.meta["divergence"]["message"] = msg
     return result
+
+
+def _ideal_signals(X, Y, n, T) -> None:
+    """What ideal sensors deliver along X (same arithmetic as SensorChain.measure, vectorised)."""
+    k = len(X)
+    for i, sig in enumerate(("q1", "v1", "q2", "v2")):
+        Y[sig][:k] = X[:, i * n:(i + 1) * n]
+    v2 = X[:, 3 * n:]
+    Y["a2"][0] = 0.0
+    Y["a2"][1:k] = (v2[1:] - v2[:-1]) / T
 
 
 def _tabulate_reference(reference, t, R, ee_ref) -> None:
@@ -154,8 +219,8 @@ def _tabulate_reference(reference, t, R, ee_ref) -> None:
             ee_ref[k] = r.x
 
 
-def _log_items(controller, est):
-    items = list(controller.internals().items()) if hasattr(controller, "internals") else []
+def _log_items(internals, est):
+    items = list(internals.items()) if internals else []
     if est is not None:
         items += [("observer.q1_hat", est.q1), ("observer.v1_hat", est.v1)]
     return items
@@ -187,9 +252,15 @@ def _progress(total: int):
 def _result(plant, controller, loop, t, X, U, R, Y, internals, ee_ref, status, wall) -> Result:
     n = plant.n
     arm = plant.arm
-    ee = np.array([arm.frame_position(q) for q in X[:, :n]]) if len(X) else np.zeros((0, 3))
-    if ee_ref is None and len(X):
-        ee_ref = np.array([arm.frame_position(q) for q in R["q"]])
+    native = loop.native
+    if native is not None:  # same Pinocchio FK calls, one C loop
+        ee = native.frame_positions(X[:, :n], arm._ee)
+        if ee_ref is None and len(X):
+            ee_ref = native.frame_positions(R["q"], arm._ee)
+    else:
+        ee = np.array([arm.frame_position(q) for q in X[:, :n]]) if len(X) else np.zeros((0, 3))
+        if ee_ref is None and len(X):
+            ee_ref = np.array([arm.frame_position(q) for q in R["q"]])
     meta = {
         "plant": plant.name, "robot": arm.name, "controller": type(controller).__name__,
         "measures": sorted(loop.measures), "sample_time": loop.T, "substeps": loop.substeps,

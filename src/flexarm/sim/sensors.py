@@ -141,6 +141,10 @@ class SensorChain:
             self.filters[key] = [sos, None]
         self.prev_v2: np.ndarray | None = None
         self.pipe: deque = deque()
+        #: signals that bias, noise or a filter change (the others pass through untouched)
+        self._touched = frozenset(self.bias) | frozenset(self.std) | frozenset(self.filters)
+        #: no noise, bias, quantisation, filter or delay: every signal is the plant's own (a2 by (5.7))
+        self.ideal = not self._touched and self.q1_step is None and self.q2_step is None and spec.delay == 0
 
     def _filter(self, key: str, value: np.ndarray) -> np.ndarray:
         entry = self.filters.get(key)
@@ -165,11 +169,17 @@ class SensorChain:
             q1 = np.round(q1 / self.q1_step) * self.q1_step
         if self.q2_step is not None:
             q2 = np.round(q2 / self.q2_step) * self.q2_step
-        y = {"q1": self._corrupt("q1", q1), "v1": self._corrupt("v1", v1),
-             "q2": self._corrupt("q2", q2), "v2": self._corrupt("v2", v2)}
+        touched = self._touched
+        if touched:
+            y = {"q1": self._corrupt("q1", q1) if "q1" in touched else q1,
+                 "v1": self._corrupt("v1", v1) if "v1" in touched else v1,
+                 "q2": self._corrupt("q2", q2) if "q2" in touched else q2,
+                 "v2": self._corrupt("v2", v2) if "v2" in touched else v2}
+        else:
+            y = {"q1": q1, "v1": v1, "q2": q2, "v2": v2}
         a2 = np.zeros(self.n) if self.prev_v2 is None else (y["v2"] - self.prev_v2) / self.T  # (5.7)
         self.prev_v2 = y["v2"]
-        y["a2"] = self._corrupt("a2", a2)
+        y["a2"] = self._corrupt("a2", a2) if "a2" in touched else a2
         self.pipe.append(y)
         if len(self.pipe) > self.spec.delay + 1:
             self.pipe.popleft()

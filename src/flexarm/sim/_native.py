@@ -1,0 +1,230 @@
+"""Optional compiled plant step (RK4 over Pinocchio's ABA in C++) for the plain flexible-joint case.
+
+The Python path (:meth:`FlexibleJointArm.vector_field` + :func:`flexarm.sim.loop.rk4`) stays the
+reference; the compiled step does the same arithmetic in the same order and gives bitwise-identical
+states (tested in ``tests/test_native.py``).
+
+How it is built and shipped: ``_plant.cpp`` is package data. On first use it is compiled with the
+system C++ compiler against the headers and ``libpinocchio_default`` that the ``pin`` wheel ships
+(``cmeel.prefix``; Eigen headers from ``cmeel-eigen``) into a per-user cache,
+``$FLEXARM_CACHE`` or ``~/.cache/flexarm/native/<key>/_plant.so``, the key hashing the source, the
+flags, the pin version and the platform. The build holds a file lock and renames the library into
+place atomically, so concurrent processes compile once and never load a half-written file. It has a
+plain C ABI loaded with ctypes (no pybind11, no Python headers). When a compiler or headers are
+missing, or the build fails, flexarm warns once and uses the Python path. ``FLEXARM_NATIVE=0``
+disables the compiled step.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import fcntl
+import functools
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+SOURCE = Path(__file__).with_name("_plant.cpp")
+ABI_VERSION = 2
+DEFINES = ["-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
+           "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12",
+           "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION"]
+# No FMA contraction and no -march: the compiled step must round exactly like numpy.
+FLAGS = ["-O3", "-DNDEBUG", "-shared", "-fPIC", "-std=c++17", "-ffp-contract=off", "-w"]
+
+_lib = None          # the loaded CDLL, False once it is known to be unavailable
+_why: str | None = None
+_warned = False
+
+_dp = ctypes.POINTER(ctypes.c_double)
+
+
+def enabled() -> bool:
+    """False when ``FLEXARM_NATIVE=0`` (or ``false``/``no``/``off``)."""
+    return os.environ.get("FLEXARM_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
+
+
+def _prefix() -> Path:
+    import pinocchio as pin
+    return Path(pin.__file__).resolve().parents[4]  # .../cmeel.prefix/lib/pythonX.Y/site-packages/pinocchio
+
+
+def _cache_dir() -> Path:
+    root = os.environ.get("FLEXARM_CACHE")
+    base = Path(root) if root else Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "flexarm"
+    return base / "native"
+
+
+def _key(prefix: Path) -> str:
+    import pinocchio as pin
+    h = hashlib.sha256(SOURCE.read_bytes())
+    h.update(" ".join(FLAGS + DEFINES).encode())
+    h.update(f"{pin.__version__}|{prefix}|{platform.machine()}|{sys.platform}|{ABI_VERSION}".encode())
+    return h.hexdigest()[:16]
+
+
+def _command(prefix: Path, out: Path) -> list[str]:
+    cxx = os.environ.get("CXX") or shutil.which("c++") or shutil.which("g++") or shutil.which("clang++")
+    if cxx is None:
+        raise RuntimeError("no C++ compiler found (set CXX or install g++)")
+    inc, lib = prefix / "include", prefix / "lib"
+    for need in (inc / "pinocchio" / "multibody.hpp", inc / "eigen3" / "Eigen" / "Core"):
+        if not need.exists():
+            raise RuntimeError(f"missing header {need} (the Eigen headers come from `pip install cmeel-eigen`)")
+    return [cxx, *FLAGS, *DEFINES, f"-I{inc}", f"-I{inc / 'eigen3'}", str(SOURCE), "-o", str(out),
+            f"-L{lib}", "-lpinocchio_default", "-lboost_serialization", f"-Wl,-rpath,{lib}"]
+
+
+def build(verbose: bool = True) -> Path:
+    """Compile (if not cached) and return the path of the shared library; raises on failure."""
+    prefix = _prefix()
+    target_dir = _cache_dir() / _key(prefix)
+    target = target_dir / "_plant.so"
+    if target.exists():
+        return target
+    target_dir.mkdir(parents=True, exist_ok=True)
+    with open(target_dir / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # another process may be building the same key
+        if target.exists():
+            return target
+        fd, tmp = tempfile.mkstemp(suffix=".so", dir=target_dir)
+        os.close(fd)
+        try:
+            cmd = _command(prefix, Path(tmp))
+            if verbose and sys.stderr is not None and sys.stderr.isatty():  # quiet under pytest, CI, pipes
+                print("flexarm: compiling the native plant step once (about 1-2 min) into "
+                      f"{target_dir}", file=sys.stderr, flush=True)
+            proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:
+                raise RuntimeError(f"compiling {SOURCE.name} failed:\n{proc.stderr[-2000:]}")
+            os.replace(tmp, target)  # atomic: readers see no library or a whole one
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    return target
+
+
+def _declare(lib) -> None:
+    vp, i, d, sz = ctypes.c_void_p, ctypes.c_int, ctypes.c_double, ctypes.c_size_t
+    lib.fj_abi_version.restype = i
+    lib.fj_create.restype = vp
+    lib.fj_create.argtypes = [ctypes.c_char_p, sz, i, vp, vp, vp, vp]
+    lib.fj_destroy.argtypes = [vp]
+    lib.fj_destroy.restype = None
+    lib.fj_field.argtypes = [vp, vp, vp, vp]
+    lib.fj_field.restype = None
+    lib.fj_rk4.argtypes = [vp, vp, vp, d, i, d, vp]
+    lib.fj_rk4.restype = i
+    lib.fj_bind.argtypes = [vp, vp, vp, ctypes.c_long, d, i, d]
+    lib.fj_bind.restype = None
+    lib.fj_advance.argtypes = [vp, ctypes.c_long]
+    lib.fj_advance.restype = i
+    lib.fj_first_bad.argtypes = [vp, i, d]
+    lib.fj_first_bad.restype = i
+    lib.fj_frame_positions.argtypes = [vp, vp, i, i, vp]
+    lib.fj_frame_positions.restype = None
+
+
+def library():
+    """The loaded library, or None (after one warning) when it cannot be built or loaded."""
+    global _lib, _why, _warned
+    if _lib is None:
+        try:
+            lib = ctypes.CDLL(str(build()))
+            _declare(lib)
+            if lib.fj_abi_version() != ABI_VERSION:
+                raise RuntimeError("stale native library (ABI version mismatch)")
+            _lib = lib
+        except Exception as exc:  # no compiler, no headers, failed build: the Python path is used
+            _lib, _why = False, f"{type(exc).__name__}: {exc}"
+    if _lib is False:
+        if not _warned:
+            _warned = True
+            warnings.warn(f"flexarm: native plant step unavailable, using the Python path ({_why})",
+                          RuntimeWarning, stacklevel=3)
+        return None
+    return _lib
+
+
+def supports(plant, disturbances=()) -> bool:
+    """The compiled step covers the plain case only: no disturbances, no payload, no continuous joints."""
+    arm = plant.arm
+    return not disturbances and plant.payload is None and arm.model.nq == arm.n == arm.model.nv
+
+
+class NativePlant:
+    """A compiled twin of one plant (its own Pinocchio Model/Data): RK4 steps and batch kinematics."""
+
+    def __init__(self, plant, lib):
+        self.lib, self.n = lib, plant.n
+        arm = plant.arm
+        self._arrays = [np.ascontiguousarray(a, dtype=float) for a in
+                        (plant.stiffness, plant.link_damping, plant.motor_damping, plant.rotor_inertia)]
+        blob = arm.model.saveToString().encode()
+        handle = lib.fj_create(blob, len(blob), self.n, *(a.ctypes.data for a in self._arrays))
+        if not handle:
+            raise RuntimeError("the native plant could not load the Pinocchio model")
+        self.handle = handle
+        self._rk4 = lib.fj_rk4
+        self._first_bad = lib.fj_first_bad
+        self._bound = None
+
+    def bind(self, X: np.ndarray, U: np.ndarray, h: float, m: int, bound: float):
+        """Bind a run's buffers (C-contiguous float64, X (N, 4n) with X[0] set, U (N, n)); returns
+        ``advance(k)``: checks U[k], writes X[k + 1] by m RK4 steps of size h and returns -1, or the index
+        of the first bad entry of X[k + 1], or 4n + i for a bad U[k][i] (see ``fj_advance``)."""
+        n = self.n
+        assert X.flags.c_contiguous and U.flags.c_contiguous and X.dtype == U.dtype == np.float64
+        assert X.shape[1:] == (4 * n,) and U.shape == (X.shape[0], n)
+        self._bound = (X, U)  # keep the buffers alive while bound
+        self.lib.fj_bind(self.handle, X.ctypes.data, U.ctypes.data, X.shape[0], float(h), int(m), float(bound))
+        return functools.partial(self.lib.fj_advance, self.handle)
+
+    def __del__(self):
+        handle = getattr(self, "handle", None)
+        if handle:
+            self.lib.fj_destroy(handle)
+            self.handle = None
+
+    def field(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        x, u = np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(u, dtype=float)
+        out = np.empty(4 * self.n)
+        self.lib.fj_field(self.handle, x.ctypes.data, u.ctypes.data, out.ctypes.data)
+        return out
+
+    def rk4(self, x: np.ndarray, u: np.ndarray, h: float, m: int, bound: float = np.inf):
+        """(x after m RK4 steps of size h, index of the first bad entry or -1)."""
+        x, u = np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(u, dtype=float)
+        out = np.empty(4 * self.n)
+        bad = self._rk4(self.handle, x.ctypes.data, u.ctypes.data, float(h), int(m), float(bound), out.ctypes.data)
+        return out, bad
+
+    def frame_positions(self, Q: np.ndarray, fid: int) -> np.ndarray:
+        Q = np.ascontiguousarray(Q, dtype=float)
+        out = np.empty((len(Q), 3))
+        if len(Q):
+            self.lib.fj_frame_positions(self.handle, Q.ctypes.data, len(Q), int(fid), out.ctypes.data)
+        return out
+
+
+def native_plant(plant, disturbances=()) -> NativePlant | None:
+    """A :class:`NativePlant` for ``plant`` when enabled, supported and buildable, else None."""
+    if not enabled() or not supports(plant, disturbances):
+        return None
+    lib = library()
+    if lib is None:
+        return None
+    try:
+        return NativePlant(plant, lib)
+    except Exception as exc:
+        warnings.warn(f"flexarm: native plant step unavailable, using the Python path ({exc})",
+                      RuntimeWarning, stacklevel=2)
+        return None

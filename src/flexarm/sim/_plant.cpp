@@ -1,0 +1,145 @@
+// Compiled plant step of flexarm's flexible-joint model (Spong's reduced model), see _native.py.
+//
+// Same arithmetic, in the same order, as FlexibleJointArm.vector_field + flexarm.sim.loop.rk4 (the
+// Python reference path): results are bitwise identical when compiled without FMA contraction.
+// Plain C ABI (loaded with ctypes): no Python headers or pybind11 needed.
+#include <cmath>
+#include <cstddef>
+#include <new>
+#include <string>
+#include <vector>
+
+#include <pinocchio/multibody.hpp>
+#include <pinocchio/algorithm/aba.hpp>
+#include <pinocchio/algorithm/frames.hpp>
+#include <pinocchio/algorithm/kinematics.hpp>
+#include <pinocchio/serialization.hpp>
+
+namespace {
+using Vec = Eigen::VectorXd;
+
+struct Plant {
+  pinocchio::Model model;
+  pinocchio::Data data;
+  int n = 0;
+  Vec Ks, D, Dm, invJm, q, v, tau, spring, k1, k2, k3, k4, xs;
+  // a run bound by fj_bind: states X (rows, 4n) and torques U (rows, n), row-major, owned by the caller
+  double* X = nullptr;
+  const double* U = nullptr;
+  long rows = 0;
+  double h = 0.0, bound = 0.0;
+  int m = 0;
+
+  void field(const double* x, const double* u, double* dx) {
+    for (int i = 0; i < n; ++i) {
+      q[i] = x[i];
+      v[i] = x[n + i];
+      spring[i] = Ks[i] * (x[2 * n + i] - x[i]);      // Ks (q2 - q1)
+      tau[i] = spring[i] - D[i] * x[n + i];           // spring - D v1
+    }
+    pinocchio::aba(model, data, q, v, tau);
+    for (int i = 0; i < n; ++i) {
+      dx[i] = x[n + i];
+      dx[n + i] = data.ddq[i];
+      dx[2 * n + i] = x[3 * n + i];
+      dx[3 * n + i] = ((u[i] - Dm[i] * x[3 * n + i]) - spring[i]) * invJm[i];
+    }
+  }
+
+  void rk4(const double* x0, const double* u, double h, int m, double* out) {
+    const int N = 4 * n;
+    std::vector<double> x(x0, x0 + N);
+    const double hh = 0.5 * h, h6 = h / 6.0;
+    for (int s = 0; s < m; ++s) {
+      field(x.data(), u, k1.data());
+      for (int i = 0; i < N; ++i) xs[i] = x[i] + hh * k1[i];
+      field(xs.data(), u, k2.data());
+      for (int i = 0; i < N; ++i) xs[i] = x[i] + hh * k2[i];
+      field(xs.data(), u, k3.data());
+      for (int i = 0; i < N; ++i) xs[i] = x[i] + h * k3[i];
+      field(xs.data(), u, k4.data());
+      for (int i = 0; i < N; ++i) x[i] = x[i] + h6 * ((k1[i] + 2.0 * (k2[i] + k3[i])) + k4[i]);
+    }
+    for (int i = 0; i < N; ++i) out[i] = x[i];
+  }
+};
+
+int first_bad(const double* z, int len, double bound) {
+  for (int i = 0; i < len; ++i)
+    if (!(std::isfinite(z[i]) && std::fabs(z[i]) < bound)) return i;
+  return -1;
+}
+}  // namespace
+
+extern "C" {
+
+int fj_abi_version() { return 2; }
+
+void* fj_create(const char* model_str, std::size_t len, int n, const double* Ks, const double* D,
+                const double* Dm, const double* Jm) {
+  try {
+    Plant* p = new Plant();
+    p->model.loadFromString(std::string(model_str, len));
+    if (p->model.nq != n || p->model.nv != n) { delete p; return nullptr; }
+    p->data = pinocchio::Data(p->model);
+    p->n = n;
+    p->Ks = Eigen::Map<const Vec>(Ks, n);
+    p->D = Eigen::Map<const Vec>(D, n);
+    p->Dm = Eigen::Map<const Vec>(Dm, n);
+    p->invJm.resize(n);
+    for (int i = 0; i < n; ++i) p->invJm[i] = 1.0 / Jm[i];
+    for (Vec* w : {&p->q, &p->v, &p->tau, &p->spring}) w->setZero(n);
+    for (Vec* w : {&p->k1, &p->k2, &p->k3, &p->k4, &p->xs}) w->setZero(4 * n);
+    return p;
+  } catch (...) {
+    return nullptr;
+  }
+}
+
+void fj_destroy(void* h) { delete static_cast<Plant*>(h); }
+
+void fj_field(void* h, const double* x, const double* u, double* dx) { static_cast<Plant*>(h)->field(x, u, dx); }
+
+// m RK4 steps of size h from x with u held, written to out; returns -1, or the index of the first
+// entry of out that is non-finite or has |value| >= bound.
+int fj_rk4(void* h, const double* x, const double* u, double step, int m, double bound, double* out) {
+  Plant* p = static_cast<Plant*>(h);
+  p->rk4(x, u, step, m, out);
+  return first_bad(out, 4 * p->n, bound);
+}
+
+// Bind a run: X (rows, 4n) with X[0] set, U (rows, n) filled by the caller sample by sample.
+void fj_bind(void* h, double* X, const double* U, long rows, double step, int m, double bound) {
+  Plant* p = static_cast<Plant*>(h);
+  p->X = X; p->U = U; p->rows = rows; p->h = step; p->m = m; p->bound = bound;
+}
+
+// Sample k of the bound run: -1 when U[k] is finite and X[k + 1] (if k + 1 < rows) was written and is
+// finite and below the bound; 4n + i when U[k][i] is non-finite or >= 1e300 in magnitude (nothing
+// stepped); i in [0, 4n) for the first bad entry of X[k + 1].
+int fj_advance(void* h, long k) {
+  Plant* p = static_cast<Plant*>(h);
+  const int n = p->n, N = 4 * n;
+  const double* u = p->U + k * n;
+  const int bad_u = first_bad(u, n, 1e300);
+  if (bad_u >= 0) return N + bad_u;
+  if (k + 1 >= p->rows) return -1;
+  double* next = p->X + (k + 1) * N;
+  p->rk4(p->X + k * N, u, p->h, p->m, next);
+  return first_bad(next, N, p->bound);
+}
+
+int fj_first_bad(const double* z, int len, double bound) { return first_bad(z, len, bound); }
+
+// World positions (rows, 3) of frame fid for the configurations Q (rows, n), row-major.
+void fj_frame_positions(void* h, const double* Q, int rows, int fid, double* out) {
+  Plant* p = static_cast<Plant*>(h);
+  const int n = p->n;
+  for (int r = 0; r < rows; ++r) {
+    for (int i = 0; i < n; ++i) p->q[i] = Q[r * n + i];
+    pinocchio::forwardKinematics(p->model, p->data, p->q);
+    const auto& t = pinocchio::updateFramePlacement(p->model, p->data, fid).translation();
+    for (int k = 0; k < 3; ++k) out[3 * r + k] = t[k];
+  }
+}
+}

@@ -1,0 +1,176 @@
+"""The compiled plant step (flexarm.sim._native) against the Python reference path.
+
+The Python path (``plant.vector_field`` + ``loop.rk4``) is the reference; the compiled step must give
+the same states (bitwise in practice; asserted to 1e-12), the same closed-loop runs and the same
+divergence reports, and flexarm must fall back to the Python path (one warning) when it cannot build.
+No timings are asserted here (see benchmarks/bench_perf.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flexarm.control import PDGravity
+from flexarm.errors import DivergenceError
+from flexarm.flexjoint import thesis
+from flexarm.scenarios.baselines import flexible_panda
+from flexarm.sim import ClosedLoop, Sensors, TorqueDisturbance, _native, simulate
+from flexarm.sim.loop import rk4
+from flexarm.trajectories import cartesian_square, rest_to_rest
+
+
+@pytest.fixture(scope="module")
+def lib():
+    lib = _native.library() if _native.enabled() else None
+    if lib is None:
+        pytest.skip("native plant step unavailable (no compiler/headers, or FLEXARM_NATIVE=0)")
+    return lib
+
+
+@pytest.fixture(scope="module")
+def plants():
+    scara = thesis.scara2()
+    panda, q0 = flexible_panda()
+    return {"scara2": (scara, scara.arm.neutral() + np.array([0.3, -0.8])), "panda": (panda, q0)}
+
+
+def _random_state(plant, q0, rng):
+    n = plant.n
+    q1 = q0 + 0.2 * rng.standard_normal(n)
+    q2 = q1 + 1e-3 * rng.standard_normal(n)
+    return np.concatenate([q1, rng.standard_normal(n), q2, rng.standard_normal(n)])
+
+
+@pytest.mark.parametrize("name", ["scara2", "panda"])
+def test_field_and_rk4_match_the_python_path(lib, plants, name):
+    plant, q0 = plants[name]
+    nat = _native.NativePlant(plant, lib)
+    f = plant.vector_field()
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        x, u = _random_state(plant, q0, rng), 10.0 * rng.standard_normal(plant.n)
+        np.testing.assert_allclose(nat.field(x, u), f(0.0, x, u), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(nat.field(x, u), plant.dynamics(x, u), rtol=0, atol=1e-12)
+        for h, m in ((1e-3, 1), (2.5e-4, 4), (1e-4, 37)):
+            x_c, bad = nat.rk4(x, u, h, m, bound=1e6)
+            assert bad == -1
+            np.testing.assert_allclose(x_c, rk4(f, 0.0, x, u, h, m), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["scara2", "panda"])
+def test_bound_run_steps_like_the_python_path(lib, plants, name):
+    plant, q0 = plants[name]
+    nat, f = _native.NativePlant(plant, lib), plant.vector_field()
+    rng = np.random.default_rng(2)
+    N, n = 30, plant.n
+    X, U = np.empty((N, 4 * n)), 5.0 * rng.standard_normal((N, n))
+    X[0] = _random_state(plant, q0, rng)
+    advance = nat.bind(X, U, 5e-4, 2, 1e6)
+    x = X[0].copy()
+    for k in range(N):
+        assert advance(k) == -1
+        if k < N - 1:
+            x = rk4(f, 0.0, x, U[k], 5e-4, 2)
+            np.testing.assert_allclose(X[k + 1], x, rtol=0, atol=1e-12)
+    U[3, 1] = np.nan
+    assert advance(3) == 4 * n + 1  # a bad torque is reported, nothing stepped
+    X[5, 0] = 1e7
+    assert advance(5) >= 0  # the runaway bound is applied to the new state
+
+
+@pytest.mark.parametrize("name", ["scara2", "panda"])
+def test_frame_positions_match_pinocchio(lib, plants, name):
+    plant, q0 = plants[name]
+    nat = _native.NativePlant(plant, lib)
+    Q = q0 + 0.3 * np.random.default_rng(3).standard_normal((6, plant.n))
+    want = np.array([plant.arm.frame_position(q) for q in Q])
+    np.testing.assert_allclose(nat.frame_positions(Q, plant.arm._ee), want, rtol=0, atol=1e-12)
+
+
+def _cases(plants):
+    scara, _ = plants["scara2"]
+    G = scara.gear_ratio
+    yield scara, PDGravity(scara, kp=100.0 * G, kv=2.0 * G), cartesian_square(profile="literal"), 0.3
+    panda, q0 = plants["panda"]
+    yield panda, PDGravity(panda, kp=400.0, kv=60.0), rest_to_rest(q0, q0 + 0.3, 1.0, order=7), 0.2
+
+
+def test_simulate_is_the_same_on_both_paths(lib, plants, monkeypatch):
+    for plant, law, ref, duration in _cases(plants):
+        for sensors in (None, Sensors(noise={"q2": 1e-4}, delay=1, seed=3)):
+            runs = {}
+            for flag in ("0", "1"):
+                monkeypatch.setenv("FLEXARM_NATIVE", flag)
+                runs[flag] = simulate(plant, law, ref, duration=duration, sample_time=1e-3, sensors=sensors)
+            a, b = runs["0"], runs["1"]
+            assert a.meta["substeps"] == b.meta["substeps"] and a.status == b.status == "ok"
+            for got, want in ((b.x, a.x), (b.u, a.u), (b.ee, a.ee), (b.ee_ref, a.ee_ref)):
+                np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+            for s in a.y:
+                np.testing.assert_allclose(b.y[s], a.y[s], rtol=0, atol=1e-12)
+
+
+def test_loop_uses_the_native_step_only_in_the_plain_case(lib, plants, monkeypatch):
+    plant, law, ref, _ = next(_cases(plants))
+    monkeypatch.setenv("FLEXARM_NATIVE", "1")
+    assert ClosedLoop(plant, law, ref, sample_time=1e-3, sensors=Sensors()).native is not None
+    dist = TorqueDisturbance(0.0)
+    assert ClosedLoop(plant, law, ref, sample_time=1e-3, sensors=Sensors(), disturbances=[dist]).native is None
+    assert ClosedLoop(plant, law, ref, sample_time=1e-3, sensors=Sensors(), method="reference").native is None
+    monkeypatch.setenv("FLEXARM_NATIVE", "0")
+    assert ClosedLoop(plant, law, ref, sample_time=1e-3, sensors=Sensors()).native is None
+
+
+class _Blows:
+    """PD + gravity that returns NaN from sample ``at`` on."""
+
+    measures = frozenset({"q2", "v2"})
+
+    def __init__(self, plant, at):
+        self.law, self.at, self.k = PDGravity(plant, kp=100.0, kv=2.0), at, 0
+
+    def reset(self, t, y, r):
+        self.k = 0
+        self.law.reset(t, y, r)
+
+    def __call__(self, t, y, r):
+        u = self.law(t, y, r)
+        self.k += 1
+        return u * np.nan if self.k > self.at else u
+
+    def internals(self):
+        return {}
+
+
+def test_divergence_is_reported_the_same_on_both_paths(lib, plants, monkeypatch):
+    plant, _, ref, _ = next(_cases(plants))
+    for kwargs in ({"runaway": 1e-3}, {}):
+        out = {}
+        for flag in ("0", "1"):
+            monkeypatch.setenv("FLEXARM_NATIVE", flag)
+            with pytest.raises(DivergenceError) as err:
+                simulate(plant, _Blows(plant, 20), ref, duration=0.1, sample_time=1e-3, **kwargs)
+            out[flag] = err.value.result
+        a, b = out["0"], out["1"]
+        assert a.meta["divergence"] == b.meta["divergence"]
+        np.testing.assert_array_equal(a.x, b.x)
+        np.testing.assert_array_equal(a.u, b.u)
+
+
+def test_falls_back_to_python_with_one_warning(plants, monkeypatch, tmp_path):
+    plant, law, ref, _ = next(_cases(plants))
+    monkeypatch.setenv("FLEXARM_NATIVE", "1")
+    monkeypatch.setenv("FLEXARM_CACHE", str(tmp_path))
+    monkeypatch.setenv("CXX", str(tmp_path / "no-such-compiler"))
+    monkeypatch.setattr(_native, "_lib", None)
+    monkeypatch.setattr(_native, "_warned", False)
+    with pytest.warns(RuntimeWarning, match="native plant step unavailable"):
+        loop = ClosedLoop(plant, law, ref, sample_time=1e-3, sensors=Sensors())
+    assert loop.native is None
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # warned once only
+        res = simulate(plant, law, ref, duration=0.05, sample_time=1e-3)
+    assert res.status == "ok"
+    assert not list(tmp_path.rglob("*.so"))  # nothing half-built left behind
