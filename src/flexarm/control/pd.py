@@ -55,14 +55,18 @@ class PDGravity(Law):
         self.model = model
         self.kp = gain(kp, model, "kp")
         self.kv = gain(kv, model, "kv", positive=False)
+        # expanded once: u = Kp(q1d - q2) + Kv(q̇1d - q̇2) + (1 + Kp/Ks) G + (Kv/Ks) ∂G/∂q q̇1d
+        self._g_gain = 1.0 + self.kp / model.stiffness
+        self._dg_gain = self.kv / model.stiffness
+        self._plain = model.arm.model.nq == model.n  # no continuous joints: angles are Pinocchio's q
 
     def __call__(self, t, y, ref):
-        arm, Ks = self.model.arm, self.model.stiffness
-        g = arm.G(ref.q)
-        dG = pin.computeGeneralizedGravityDerivatives(arm.model, arm.data, arm.config(ref.q))
-        q2d = ref.q + g / Ks
-        v2d = ref.dq + (dG @ ref.dq) / Ks
-        return self.kp * (q2d - y.q2) + self.kv * (v2d - y.v2) + g
+        arm = self.model.arm
+        qp = ref.q if self._plain else arm.config(ref.q)
+        g = pin.computeGeneralizedGravity(arm.model, arm.data, qp)
+        dG = pin.computeGeneralizedGravityDerivatives(arm.model, arm.data, qp)
+        return (self.kp * (ref.q - y.q2) + self.kv * (ref.dq - y.v2) + self._g_gain * g
+                + self._dg_gain * (dG @ ref.dq))
 
 
 class RigidComputedTorque(Law):

@@ -101,7 +101,11 @@ def simulate(plant, controller, reference, *, duration: float | None = None, sam
     direct = ideal and observer is None and set(loop._ctl_keys) == loop.needed
     ctl_name, shape_u, limit = loop.ctl_name, (n,), loop.limit
     Rq, Rdq, Rddq, Rd3q, Rd4q = (R[key] for key in REF_KEYS)
-    logs = hasattr(controller, "internals") or observer is not None
+    from flexarm.control._common import Law
+
+    # a law that logs nothing (Law's default internals) is not asked every sample
+    silent = getattr(type(controller), "internals", None) is Law.internals
+    logs = (hasattr(controller, "internals") and not silent) or observer is not None
     h, m = T / loop.substeps, loop.substeps
     X[0] = x
     if native is not None:
