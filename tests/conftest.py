@@ -11,6 +11,8 @@ import functools
 import pytest
 
 import flexarm as fa
+from flexarm.flexjoint import thesis
+from flexarm.trajectories import cartesian_square
 
 
 @functools.cache
@@ -22,3 +24,15 @@ def _load(name: str) -> fa.RigidArm:
 def get_arm():
     """``get_arm(name)`` -> the session's cached ``fa.load(name)``."""
     return _load
+
+
+@pytest.fixture(scope="module")
+def scara():
+    """The thesis SCARA of Table 2.2 (a fresh plant per test module)."""
+    return thesis.scara2()
+
+
+@pytest.fixture(scope="module")
+def square():
+    """The literal 5.7 square (one lap)."""
+    return cartesian_square(profile="literal")

@@ -18,7 +18,7 @@ from flexarm.control import MotorPD, PDGravity
 from flexarm.errors import ConfigError, DivergenceError
 from flexarm.flexjoint import thesis
 from flexarm.sim import simulate
-from flexarm.trajectories import JointMove, cartesian_square, rest_to_rest
+from flexarm.trajectories import JointMove, rest_to_rest
 
 T = 0.002
 KP = 2000.0
@@ -124,16 +124,6 @@ def test_the_same_law_is_stable_in_continuous_time(one_link, move):
 
 
 # ---------------------------------------------------------------------------- SCARA, MotorPD of 5.7
-@pytest.fixture(scope="module")
-def scara():
-    return thesis.scara2()
-
-
-@pytest.fixture(scope="module")
-def square():
-    return cartesian_square(profile="literal")
-
-
 @pytest.mark.parametrize("t, radius", [(0.002, 0.9554), (0.4, 0.9540), (0.8, 0.9677)])
 def test_thesis_motor_pd_is_sampled_stable_at_2ms(scara, square, t, radius):
     """Kp = 100, Kv = 2 read at link level (u = G Kp (q1d - q2) + G Kv (dq1d - dq2)): link gains G Kv =

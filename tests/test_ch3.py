@@ -13,30 +13,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _cases import link_motor_case
 from flexarm.analysis import sampled_stability
 from flexarm.control.adaptive import AdaptiveController
 from flexarm.errors import ConfigError
 from flexarm.flexjoint import thesis
 from flexarm.scenarios import ch3
-from flexarm.scenarios.baselines import flexible_panda
 from flexarm.signals import Measurement
 from flexarm.sim import simulate
-from flexarm.trajectories import SpeedPattern, rest_to_rest
+from flexarm.trajectories import rest_to_rest
 
 T_CONT = 1e-4
 
 
 def _arm(name):
-    if name == "one_link":
-        plant = thesis.one_link()
-        return plant, SpeedPattern(3.0, 0.3, dwell=0.4), plant.state([0.05], [0.0], [0.08]), 0.3, {}
-    if name == "scara2":
-        plant = thesis.scara2()
-        x0 = plant.state(np.array([0.03, -0.02]), None, np.array([0.05, 0.0]))
-        return plant, rest_to_rest([0, 0], [0.8, -0.6], 1.0, order=9), x0, 0.3, {}
-    plant, q0 = flexible_panda()
-    gains = {"kd1": 30.0 * np.diag(plant.arm.M(q0)), "kd2": 20.0}
-    return plant, rest_to_rest(q0, q0 + 0.3, 1.0, order=9), plant.state(q0 + 0.02), 0.1, gains
+    return link_motor_case(name)
 
 
 def _continuous_law(plant, gains, *, derivatives="analytic", sample_time=T_CONT):

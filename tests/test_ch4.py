@@ -13,29 +13,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _cases import link_motor_case
 from flexarm.control.robust import RobustController, implicit_motor_offset, relative_bounds
 from flexarm.errors import ConfigError
 from flexarm.flexjoint import thesis
 from flexarm.scenarios import ch4
-from flexarm.scenarios.baselines import flexible_panda
 from flexarm.sim import simulate
-from flexarm.trajectories import SpeedPattern, rest_to_rest
 
 T_CONT = 1e-4
 ALL = ("stiffness", "link_inertia", "link_damping", "rotor_inertia", "motor_damping")
 
 
 def _arm(name):
-    if name == "one_link":
-        plant = thesis.one_link()
-        return plant, SpeedPattern(3.0, 0.3, dwell=0.4), plant.state([0.01], [0.0], [0.015]), 0.3, {}
-    if name == "scara2":
-        plant = thesis.scara2()
-        x0 = plant.state(np.array([0.03, -0.02]), None, np.array([0.05, 0.0]))
-        return plant, rest_to_rest([0, 0], [0.8, -0.6], 1.0, order=9), x0, 0.3, {}
-    plant, q0 = flexible_panda()
-    gains = {"kd1": 30.0 * np.diag(plant.arm.M(q0)), "kd2": 20.0}
-    return plant, rest_to_rest(q0, q0 + 0.3, 1.0, order=9), plant.state(q0 + 0.02), 0.1, gains
+    return link_motor_case(name, one_link_offset=(0.01, 0.015))
 
 
 @pytest.mark.parametrize("name", ["one_link", "scara2", "panda"])

@@ -10,17 +10,11 @@ import scipy.signal
 from flexarm import FlexibleJointArm, load
 from flexarm.control import MotorPD
 from flexarm.errors import ConfigError
-from flexarm.flexjoint import thesis
 from flexarm.sim import LowPass, Sensors, simulate
 from flexarm.trajectories import cartesian_square
 
 T = 0.002
 N = 20_000
-
-
-@pytest.fixture(scope="module")
-def scara():
-    return thesis.scara2()
 
 
 def run_chain(spec: Sensors, plant, q1, v1, q2, v2) -> dict[str, np.ndarray]:

@@ -19,7 +19,7 @@ from flexarm.scenarios.baselines import flexible_panda
 from flexarm.signals import Estimate, MeasurementError
 from flexarm.sim import ClosedLoop, Result, Sensors, TorqueDisturbance, simulate
 from flexarm.sim.loop import RK4_STEP_FACTOR
-from flexarm.trajectories import cartesian_square, rest_to_rest
+from flexarm.trajectories import rest_to_rest
 
 T_THESIS = 0.002
 
@@ -51,16 +51,6 @@ def time_limit(seconds: int):
     finally:
         signal.alarm(0)
         signal.signal(signal.SIGALRM, old)
-
-
-@pytest.fixture(scope="module")
-def scara():
-    return thesis.scara2()
-
-
-@pytest.fixture(scope="module")
-def square():
-    return cartesian_square(profile="literal")
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,27 @@
+"""Arms, moves and initial states shared by the chapter 3 and 4 Lyapunov checks."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from flexarm.flexjoint import thesis
+from flexarm.scenarios.baselines import flexible_panda
+from flexarm.trajectories import SpeedPattern, rest_to_rest
+
+
+def link_motor_case(name: str, one_link_offset=(0.05, 0.08)):
+    """(plant, reference, x0, horizon [s], extra gains) on one_link, scara2 or the flexible panda.
+
+    ``one_link_offset`` = (q1(0), q2(0)) [rad] of the one-link arm (the initial tracking and spring errors).
+    """
+    if name == "one_link":
+        plant = thesis.one_link()
+        q1, q2 = one_link_offset
+        return plant, SpeedPattern(3.0, 0.3, dwell=0.4), plant.state([q1], [0.0], [q2]), 0.3, {}
+    if name == "scara2":
+        plant = thesis.scara2()
+        x0 = plant.state(np.array([0.03, -0.02]), None, np.array([0.05, 0.0]))
+        return plant, rest_to_rest([0, 0], [0.8, -0.6], 1.0, order=9), x0, 0.3, {}
+    plant, q0 = flexible_panda()
+    gains = {"kd1": 30.0 * np.diag(plant.arm.M(q0)), "kd2": 20.0}
+    return plant, rest_to_rest(q0, q0 + 0.3, 1.0, order=9), plant.state(q0 + 0.02), 0.1, gains
