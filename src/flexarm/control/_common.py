@@ -69,6 +69,29 @@ class Law:
         return {}
 
 
+class LinkMotorLaw(Law):
+    """Set-up shared by the laws of chapters 3-4, which measure links and motors and use
+    e = q_d - q, q̇r = q̇d + Λe, s = q̇r - q̇ with one Λ for links and motors (3.2.2)/(4.2.3).
+
+    ``jet_model`` is the model whose predicted link motion gives the analytic q̇2d, q̈2d (default: the
+    law's model); ``truth``, if given, is used only to evaluate the logged Lyapunov function.
+    """
+
+    measures = frozenset({"q1", "v1", "q2", "v2"})
+
+    def _setup(self, model, *, sample_time, lam, kd1, kd2, derivatives, jet_model, truth) -> None:
+        self.model = model
+        self.T = check_sample_time(sample_time)
+        self.lam = gain(lam, model, "lam")
+        self.kd1 = gain(kd1, model, "kd1")
+        self.kd2 = gain(kd2, model, "kd2")
+        self.mode = check_mode(derivatives)
+        check_same_arm(model, jet_model, "jet_model")
+        check_same_arm(model, truth, "truth")
+        self.jet_model = model if jet_model is None else jet_model
+        self.truth = model if truth is None else truth
+
+
 # ----------------------------------------------------------------------------- desired motor trajectory
 @dataclass(frozen=True)
 class MotorTrajectory:

@@ -62,13 +62,9 @@ import numpy as np
 
 from flexarm.control._common import (
     BackwardDifference,
-    Law,
-    check_mode,
-    check_same_arm,
-    check_sample_time,
+    LinkMotorLaw,
     derivatives_along,
     desired_motor_trajectory,
-    gain,
     link_jet,
 )
 from flexarm.errors import ConfigError
@@ -119,7 +115,7 @@ def unknown_indices(param, unknown, label: str = "unknown") -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- the law
-class AdaptiveController(Law):
+class AdaptiveController(LinkMotorLaw):
     """Adaptive law of chapter 3 with link and motor feedback (see the module docstring for the signs).
 
     Parameters
@@ -157,22 +153,12 @@ class AdaptiveController(Law):
     entries, names in :attr:`unknown_names`), ``Ks_hat``, ``q2d``, ``dq2d``, ``ddq2d``, ``s1``, ``s2``.
     """
 
-    measures = frozenset({"q1", "v1", "q2", "v2"})
-
     def __init__(self, model, *, sample_time: float, lam=10.0, kd1=40.0, kd2=40.0,
                  unknown=("stiffness", "link"), adaptation_gain=0.0, initial_estimate=None,
                  lambda1: float | None = None, lambda2: float = 0.0, derivatives: str = "digital",
                  jet_model=None, truth=None, ks_floor: float = 0.05):
-        self.model = model
-        self.T = check_sample_time(sample_time)
-        self.lam = gain(lam, model, "lam")
-        self.kd1 = gain(kd1, model, "kd1")
-        self.kd2 = gain(kd2, model, "kd2")
-        self.mode = check_mode(derivatives)
-        check_same_arm(model, jet_model, "jet_model")
-        check_same_arm(model, truth, "truth")
-        self.jet_model = model if jet_model is None else jet_model
-        self.truth = truth
+        self._setup(model, sample_time=sample_time, lam=lam, kd1=kd1, kd2=kd2, derivatives=derivatives,
+                    jet_model=jet_model, truth=truth)
         if lambda1 is not None:
             if not (np.isfinite(lambda1) and lambda1 > 0):
                 raise ConfigError(f"lambda1 must be finite and > 0, got {lambda1}")
@@ -318,7 +304,7 @@ class AdaptiveController(Law):
 
     # ------------------------------------------------------------------ Lyapunov function (3.3.5)
     def _lyapunov(self, t, q1, q2, q1d, q2d, s1, s2) -> dict:
-        plant = self.truth if self.truth is not None else self.model
+        plant = self.truth
         Ks = plant.stiffness
         de = (q1d - q1) - (q2d - q2)                                  # e1 - e2: eᵀKe = (e1-e2)ᵀKs(e1-e2)
         Vs = 0.5 * float(s1 @ plant.link_arm(t).M(q1) @ s1 + s2 @ (plant.rotor_inertia * s2))

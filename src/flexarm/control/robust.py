@@ -46,13 +46,9 @@ import numpy as np
 
 from flexarm.control._common import (
     BackwardDifference,
-    Law,
-    check_mode,
-    check_same_arm,
-    check_sample_time,
+    LinkMotorLaw,
     derivatives_along,
     desired_motor_trajectory,
-    gain,
     link_jet,
 )
 from flexarm.control.adaptive import parameter_vector
@@ -91,7 +87,7 @@ def relative_bounds(param, fractions: Mapping[str, float], nominal=None) -> np.n
     return rho
 
 
-class RobustController(Law):
+class RobustController(LinkMotorLaw):
     """Robust law of chapter 4 with continuous robust terms (module docstring).
 
     Parameters
@@ -120,24 +116,14 @@ class RobustController(Law):
     ``U_k2``, ``q2d``, ``dq2d``, ``ddq2d``, ``s1``, ``s2``.
     """
 
-    measures = frozenset({"q1", "v1", "q2", "v2"})
-
     def __init__(self, model, *, sample_time: float, lam=10.0, kd1=40.0, kd2=40.0, bounds=None,
                  relative_bounds: Mapping[str, float] | None = None, gamma1: float = 0.01, gamma2: float = 0.1,
                  derivatives: str = "digital", jet_model=None, truth=None, fd_step: float = 1e-4):
-        self.model = model
         if not (np.isfinite(fd_step) and fd_step > 0):
             raise ConfigError(f"fd_step must be finite and > 0 [s], got {fd_step}")
         self.fd_step = float(fd_step)
-        self.T = check_sample_time(sample_time)
-        self.lam = gain(lam, model, "lam")
-        self.kd1 = gain(kd1, model, "kd1")
-        self.kd2 = gain(kd2, model, "kd2")
-        self.mode = check_mode(derivatives)
-        check_same_arm(model, jet_model, "jet_model")
-        check_same_arm(model, truth, "truth")
-        self.jet_model = model if jet_model is None else jet_model
-        self.truth = model if truth is None else truth
+        self._setup(model, sample_time=sample_time, lam=lam, kd1=kd1, kd2=kd2, derivatives=derivatives,
+                    jet_model=jet_model, truth=truth)
         if not (isinstance(gamma1, (int, float)) and np.isfinite(gamma1) and gamma1 > 0):
             raise ConfigError(f"gamma1 must be finite and > 0 (it keeps the robust terms continuous), got {gamma1!r}")
         if not (isinstance(gamma2, (int, float)) and np.isfinite(gamma2) and gamma2 >= 0):
