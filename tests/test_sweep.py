@@ -89,3 +89,14 @@ def test_ctrl_c_keeps_the_finished_rows():
     rows = sweep(interrupting_case, samples, in_process=True, progress=False)
     assert list(rows["status"]) == ["ok", "cancelled", "cancelled"]
     assert rows.loc[0, "max_link_error_deg.j1"] > 0 and "interrupted" in rows.loc[1, "error"]
+
+
+def test_models_drawn_inside_table_6_1():
+    from flexarm.flexjoint import thesis
+
+    sc = square_mismatch({"law": "computed_torque", "bounds": "table_6_1", "seed": 5, "duration": 0.1})
+    inside = thesis.scara2_bounds().contains(sc.controller.model)
+    assert all(v.all() for v in inside.values())
+    assert not np.allclose(sc.controller.model.stiffness, thesis.scara2().stiffness)
+    with pytest.raises(ConfigError, match="bounds must be"):
+        square_mismatch({"law": "pd", "bounds": "nope"})

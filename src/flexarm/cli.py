@@ -140,7 +140,8 @@ def cmd_sweep(args) -> int:
         raise SystemExit(f"unknown law(s) {unknown}; sweepable laws: {', '.join(LAWS)}")
     samples = []
     for law in laws:
-        extra = {"law": law, "spread": args.spread, **({"duration": args.duration} if args.duration else {})}
+        extra = {"law": law, "spread": args.spread, **({"duration": args.duration} if args.duration else {}),
+                 **({"bounds": "table_6_1"} if args.table_6_1 else {})}
         samples += uniform_samples(args.samples, {}, seed=args.seed, **extra)
     table = sweep(square_mismatch, samples, n_workers=args.workers, progress=not args.json)
     out = Path(args.out)
@@ -214,6 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma-separated laws to compare (see flexarm.scenarios.studies)")
     w.add_argument("--samples", type=int, default=200, help="models drawn per law")
     w.add_argument("--spread", type=float, default=0.5, help="relative spread of every model parameter (0.5 = ±50%%)")
+    w.add_argument("--table-6-1", action="store_true", help="draw models inside Table 6.1's bounds instead")
     w.add_argument("--seed", type=int, default=1)
     w.add_argument("--workers", type=int, default=None, help="local worker processes (default: cores)")
     w.add_argument("--duration", type=float, help="simulated time per run [s]")
