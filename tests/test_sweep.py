@@ -94,9 +94,9 @@ def test_ctrl_c_keeps_the_finished_rows():
 def test_models_drawn_inside_table_6_1():
     from flexarm.flexjoint import thesis
 
-    sc = square_mismatch({"law": "computed_torque", "bounds": "table_6_1", "seed": 5, "duration": 0.1})
+    sc = square_mismatch({"law": "computed_torque", "box": "table_6_1", "seed": 5, "duration": 0.1})
     inside = thesis.scara2_bounds().contains(sc.controller.model)
     assert all(v.all() for v in inside.values())
     assert not np.allclose(sc.controller.model.stiffness, thesis.scara2().stiffness)
-    with pytest.raises(ConfigError, match="bounds must be"):
-        square_mismatch({"law": "pd", "bounds": "nope"})
+    with pytest.raises(ConfigError, match="box must be"):
+        square_mismatch({"law": "pd", "box": "nope"})

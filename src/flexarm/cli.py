@@ -141,7 +141,7 @@ def cmd_sweep(args) -> int:
     samples = []
     for law in laws:
         extra = {"law": law, "spread": args.spread, **({"duration": args.duration} if args.duration else {}),
-                 **({"bounds": "table_6_1"} if args.table_6_1 else {})}
+                 **({"box": "table_6_1"} if args.table_6_1 else {})}
         samples += uniform_samples(args.samples, {}, seed=args.seed, **extra)
     table = sweep(square_mismatch, samples, n_workers=args.workers, progress=not args.json)
     out = Path(args.out)

@@ -39,7 +39,7 @@ def _model(plant, spread: float, seed: int, link_only: bool, bounds: str | None 
                             {k: box.delta[k] for k in ("mass", "link_damping")})
         return box.sample(plant, np.random.default_rng(seed))
     if bounds is not None:
-        raise ConfigError(f"bounds must be None or 'table_6_1', got {bounds!r}")
+        raise ConfigError(f"box must be None or 'table_6_1', got {bounds!r}")
     if spread <= 0:
         return plant
     only = ("link_inertia", "link_damping") if link_only else None
@@ -72,7 +72,7 @@ def square_mismatch(sample: dict) -> Scenario:
     """The SCARA square (Table 2.2 truth) with a law built from a model drawn within ±``spread``.
 
     Keys: ``law`` in :data:`LAWS` (default "pd"), ``spread`` (relative, e.g. 0.5), ``seed`` (int); optional
-    ``bounds="table_6_1"`` (draw inside Table 6.1's nominal ± Δ instead of ±spread around Table 2.2),
+    ``box="table_6_1"`` (draw inside Table 6.1's nominal ± Δ instead of ±spread around Table 2.2),
     ``laps`` (default 1), ``duration`` [s] and ``gain_scale`` (multiplies the law's velocity gain, to
     provoke sampled-data instability).
     """
@@ -82,7 +82,7 @@ def square_mismatch(sample: dict) -> Scenario:
     plant = thesis.scara2()
     ref = cartesian_square(profile="literal", laps=int(sample.get("laps", 1)))
     model = _model(plant, float(sample.get("spread", 0.0)), int(sample.get("seed", 0)),
-                   link_only=law in ("tracking", "adaptive"), bounds=sample.get("bounds"))
+                   link_only=law in ("tracking", "adaptive"), bounds=sample.get("box"))
     ctl = _law(law, plant, model, ref, float(sample.get("gain_scale", 1.0)))
     settings = {"sample_time": T}
     if "duration" in sample:
