@@ -90,6 +90,16 @@ class LinkMotorLaw(Law):
         check_same_arm(model, truth, "truth")
         self.jet_model = model if jet_model is None else jet_model
         self.truth = model if truth is None else truth
+        self.t_prev: float | None = None
+
+    def _check_time(self, t: float) -> None:
+        """The law integrates its own states at ``sample_time``: refuse to be called at another rate."""
+        if self.t_prev is not None:
+            dt = t - self.t_prev
+            if dt > 0 and abs(dt - self.T) > 1e-6 * self.T:
+                raise ConfigError(f"{type(self).__name__} was built for sample_time = {self.T} s but is called "
+                                  f"every {dt:.6g} s: pass the simulator's sample_time")
+        self.t_prev = t
 
 
 # ----------------------------------------------------------------------------- desired motor trajectory

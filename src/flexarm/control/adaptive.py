@@ -220,14 +220,6 @@ class AdaptiveController(LinkMotorLaw):
         return self._log
 
     # ------------------------------------------------------------------ pieces
-    def _check_time(self, t: float) -> None:
-        if self.t_prev is not None:
-            dt = t - self.t_prev
-            if dt > 0 and abs(dt - self.T) > 1e-6 * self.T:
-                raise ConfigError(f"{type(self).__name__} was built for sample_time = {self.T} s but is called "
-                                  f"every {dt:.6g} s: pass the simulator's sample_time")
-        self.t_prev = t
-
     def _eps_term(self, t: float, s1, s2) -> np.ndarray:
         if self.lambda1 is None:
             return np.zeros_like(s2)

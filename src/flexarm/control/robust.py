@@ -202,14 +202,6 @@ class RobustController(LinkMotorLaw):
         w, ks_hat = implicit_motor_offset(tau, s1, self.p_bar[self.i_ks], self.rho[self.i_ks], d)
         return tau, ks_hat, up1, s1, w, xi
 
-    def _check_time(self, t: float) -> None:
-        if self.t_prev is not None:
-            dt = t - self.t_prev
-            if dt > 0 and abs(dt - self.T) > 1e-6 * self.T:
-                raise ConfigError(f"{type(self).__name__} was built for sample_time = {self.T} s but is called "
-                                  f"every {dt:.6g} s: pass the simulator's sample_time")
-        self.t_prev = t
-
     def __call__(self, t, y, ref):
         self._check_time(t)
         n, lam = self.model.n, self.lam
