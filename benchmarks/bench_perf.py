@@ -20,7 +20,8 @@ Columns:
     must match flexarm's to 1e-6 (the ``|Δx|`` column);
   * floor: the Pinocchio-call floor of the flexarm run: every Pinocchio call the run makes (counted by
     wrapping the ``pinocchio`` functions for one run; the compiled step's ABA and end-point kinematics
-    counted by formula: samples x substeps x 4 ABA, 2 x samples FK) x its per-call cost measured here
+    counted by formula: samples x substeps x 4 ABA; one FK per sample for the end point, one more
+    when the reference has no desired end point of its own) x its per-call cost measured here
     with timeit on the arguments of the run (best of R);
   * law µs: per-sample cost of the law (replayed on the run's own measurements, mean of one pass).
 """
@@ -30,6 +31,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import functools
+import itertools
 import os
 import time
 import timeit
@@ -139,7 +141,8 @@ def floor(plant, make_law, ref, res, T: float, rounds: int) -> tuple[float, dict
 
     samples = len(res.t)
     fns["aba (plant)"] = ((samples - 1) * res.meta["substeps"] * 4, lambda: pin.aba(model, data, q, v, tau))
-    fns["fk (result)"] = (2 * samples, fk)
+    fk_per_sample = 1 if "x" in ref.sample(res.t[:1]) else 2  # simulate tabulates x when it has one
+    fns["fk (result)"] = (fk_per_sample * samples, fk)
     split = {name: (calls, calls * best_us(fn, rounds) * 1e-6) for name, (calls, fn) in fns.items()}
     return sum(s for _, s in split.values()), split
 
@@ -233,15 +236,16 @@ class MujocoTwin:
         start = time.perf_counter()  # the reference is tabulated inside the timing, as simulate does
         t = np.arange(N) * T
         R = ref.sample(t)
-        Rs = [R[key] for key in REF_KEYS]
         ee = R.get("x")
+        rows = zip(t.tolist(), *(R[key] for key in REF_KEYS), itertools.repeat(None) if ee is None else ee,
+                   strict=False)
         keys = tuple(sorted(law.measures))
         name = type(law).__name__
         self.set_state(x0)
         Q, V = np.empty((N, 2 * n)), np.empty((N, 2 * n))
         qpos, qvel, ctrl = d.qpos, d.qvel, d.ctrl
-        step, new = mj.mj_step, object.__new__
-        for k in range(N):
+        step, new_sample = mj.mj_step, tuple.__new__
+        for k, row in enumerate(rows):
             Q[k], V[k] = qpos, qvel
             q2, v2 = Q[k, 0::2], V[k, 0::2]
             y = {"q2": q2, "v2": v2}
@@ -253,9 +257,7 @@ class MujocoTwin:
                 y["a2"] = np.zeros(n) if k == 0 else (v2 - V[k - 1, 0::2]) / T
             tk = k * T
             meas = measurement(tk, {s: y[s] for s in keys}, name)  # what simulate hands the law
-            r = new(ReferenceSample)  # built as simulate builds it (no frozen __init__)
-            r.__dict__.update(t=t[k], q=Rs[0][k], dq=Rs[1][k], ddq=Rs[2][k], d3q=Rs[3][k], d4q=Rs[4][k],
-                              x=None if ee is None else ee[k])
+            r = new_sample(ReferenceSample, row)  # built as simulate builds it
             if k == 0:
                 law.reset(tk, meas, r)
             ctrl[:] = law(tk, meas, r)

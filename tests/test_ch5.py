@@ -264,3 +264,40 @@ def test_robust_bounds_positive(plant):
     rb = robust_bounds(plant, 0.5 * P, 1.5 * P, P_model=0.5 * P, configurations=qs, samples=16)
     assert rb.rho0 == 0.0  # horizontal SCARA: no gravity
     assert rb.rho1 > 0 and rb.rho2 > 0 and rb.rho3 > 0
+
+
+@pytest.mark.parametrize("name", ["scara2", "panda", "kinova"])
+def test_slotine_li_by_rnea_equals_the_regressor(name):
+    """θd without forming Y_d: LinkModel.slotine_li = M a + C(q, v) v_r + G + D v_r equals Y_d(q, v, a, v_r) P
+    (Pinocchio's C is the Christoffel form the regressor's polarisation builds), for the model's P and for
+    another P (the lifted, body-wise inconsistent model); kinova has continuous joints."""
+    if name == "scara2":
+        fj = thesis.scara2()
+    else:
+        from flexarm import load
+        from flexarm.flexjoint import FlexibleJointArm, stiffness_for_frequency
+        arm = load(name)
+        fj = FlexibleJointArm(arm, stiffness=stiffness_for_frequency(arm, 60.0, 0.5), rotor_inertia=0.5)
+    rng = np.random.default_rng(7)
+    base = LinkModel(fj)
+    for P in (base.P, base.P * rng.uniform(0.7, 1.3, base.P.size)):
+        lm = LinkModel(fj, P)
+        for _ in range(5):
+            q, v, a, w = (rng.normal(size=fj.n) for _ in range(4))
+            Y = fj.link_regressor(q, v, a, v_ref=w, drop_zero=True)
+            want = Y @ lm.P
+            np.testing.assert_allclose(lm.slotine_li(q, v, a, w), want, rtol=0, atol=1e-10 * (1 + np.abs(want).max()))
+
+
+def test_theta_d_model_equals_the_regressor_form(plant):
+    """The nonadaptive laws' θd (and hence θ̇d, θ̈d) from the link model equal Y_d P + Ks q1d - K2 s."""
+    law = c5.working_law(plant, sample_time=1e-3)
+    ref = c5._square()(0.37)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q1, v1 = ref.q + 0.01 * rng.normal(size=2), ref.dq + 0.1 * rng.normal(size=2)
+        th, s, e = law.theta_d_model(ref, q1, v1)
+        th_Y, _, s_Y, e_Y = law.theta_d(ref, q1, v1, law.P)
+        np.testing.assert_allclose(th, th_Y, rtol=1e-13, atol=1e-10)
+        np.testing.assert_array_equal(s, s_Y)
+        np.testing.assert_array_equal(e, e_Y)

@@ -174,3 +174,70 @@ def test_falls_back_to_python_with_one_warning(plants, monkeypatch, tmp_path):
         res = simulate(plant, law, ref, duration=0.05, sample_time=1e-3)
     assert res.status == "ok"
     assert not list(tmp_path.rglob("*.so"))  # nothing half-built left behind
+
+
+class _BlowsSilent(_Blows):
+    """The same law without ``internals``: the runner takes its direct hot loop for it."""
+
+    internals = None
+
+
+def test_direct_loop_equals_the_general_loop(lib, plants, monkeypatch):
+    """The direct hot loop (ideal sensors, no observer, silent law, compiled step) and the general loop
+    produce the same runs bit for bit, and the same divergence report."""
+    import flexarm.sim.runner as runner
+
+    direct, taken = runner._direct_loop, []
+
+    def spy(*args, **kw):
+        taken.append(True)
+        return direct(*args, **kw)
+
+    def general_only(loop, X, U, ref_rows, runaway):  # what simulate would do without the direct loop
+        n = U.shape[1]
+        Y = {s: np.empty((len(U), n)) for s in ("q1", "v1", "q2", "v2", "a2")}
+        return runner._general_loop(loop, X, U, Y, ref_rows, runner._Recorder(len(U)), None, False, runaway)
+
+    monkeypatch.setenv("FLEXARM_NATIVE", "1")
+    for plant, law, ref, duration in _cases(plants):
+        runs = []
+        for fn in (spy, general_only):
+            monkeypatch.setattr(runner, "_direct_loop", fn)
+            runs.append(simulate(plant, law, ref, duration=duration, sample_time=1e-3))
+        assert taken, "the PD + gravity run did not take the direct loop"
+        a, b = runs
+        for key in ("x", "u", "ee"):
+            np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
+        for s in a.y:
+            np.testing.assert_array_equal(a.y[s], b.y[s])
+    plant, _, ref, _ = next(_cases(plants))
+    out = []
+    for fn in (direct, general_only):
+        monkeypatch.setattr(runner, "_direct_loop", fn)
+        with pytest.raises(DivergenceError) as err:
+            simulate(plant, _BlowsSilent(plant, 20), ref, duration=0.1, sample_time=1e-3)
+        out.append(err.value.result)
+    assert out[0].meta["divergence"] == out[1].meta["divergence"]
+    assert out[0].meta["divergence"]["signal"] == "u" and len(out[0].t) == 21
+    np.testing.assert_array_equal(out[0].x, out[1].x)
+
+
+def test_compiled_twins_are_reused_only_for_an_unchanged_plant(lib, plants, monkeypatch):
+    """A run hands its compiled twin back; the next run on the same plant reuses it (same result), and a
+    plant whose (writable) parameter arrays were edited in place gets a fresh twin, never a stale one."""
+    monkeypatch.setenv("FLEXARM_NATIVE", "1")
+    scara = thesis.scara2()  # a private plant: its stiffness is edited below
+    _, law, ref, _ = next(_cases(plants))
+    first = simulate(scara, law, ref, duration=0.1, sample_time=1e-3)
+    idle = _native._idle[scara][1]
+    assert len(idle) == 1
+    twin = idle[0]
+    again = simulate(scara, law, ref, duration=0.1, sample_time=1e-3)
+    assert _native._idle[scara][1] == [twin]  # taken and handed back
+    np.testing.assert_array_equal(first.x, again.x)
+    scara.stiffness[:] *= 0.5
+    softer = simulate(scara, law, ref, duration=0.1, sample_time=1e-3)
+    monkeypatch.setenv("FLEXARM_NATIVE", "0")
+    python = simulate(scara, law, ref, duration=0.1, sample_time=1e-3)
+    np.testing.assert_array_equal(softer.x, python.x)
+    assert np.abs(softer.x - first.x).max() > 1e-6

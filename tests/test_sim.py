@@ -513,3 +513,35 @@ def test_one_period_is_the_exact_zero_order_hold_map():
         loop = ClosedLoop(p, ZeroTorque(1), rest_to_rest(0.0, 0.0, 1.0), sample_time=T, sensors=Sensors(),
                           method=method, substeps=substeps)
         np.testing.assert_allclose(loop.advance(3, x, u), Ad @ x + Bd * u[0], rtol=0, atol=tol)
+
+
+@pytest.mark.parametrize("name", ["panda", "kinova"])
+def test_pd_gravity_is_the_tomei_law(name):
+    """PDGravity's stacked u = K z (one Pinocchio pass: ∂G/∂q, with G left in data.g) equals the law as
+    written, u = Kp(q2d - q2) + Kv(q̇2d - q̇2) + G(q1d), q2d = q1d + Ks⁻¹G, q̇2d = q̇1d + Ks⁻¹ ∂G/∂q q̇1d,
+    with G and ∂G/∂q taken separately (kinova: continuous joints, cos/sin configuration)."""
+    import pinocchio as pin
+
+    from flexarm import load
+    from flexarm.flexjoint import FlexibleJointArm, stiffness_for_frequency
+    from flexarm.signals import ReferenceSample
+    from flexarm.sim.loop import measurement
+
+    arm = load(name)
+    fj = FlexibleJointArm(arm, stiffness=stiffness_for_frequency(arm, 60.0, 0.5), rotor_inertia=0.5)
+    rng = np.random.default_rng(11)
+    kp, kv = rng.uniform(100, 500, fj.n), rng.uniform(5, 50, fj.n)
+    law = PDGravity(fj, kp=kp, kv=kv)
+    for _ in range(5):
+        q1d, dq1d, q2, v2 = (rng.normal(size=fj.n) for _ in range(4))
+        ref = ReferenceSample(0.0, q1d, dq1d, *(np.zeros(fj.n) for _ in range(3)))
+        G = arm.G(q1d)
+        dG = pin.computeGeneralizedGravityDerivatives(arm.model, arm.model.createData(), arm.config(q1d))
+        if name == "kinova":  # derivatives in the angle coordinates by central differences of G
+            h = 1e-6
+            dG = np.column_stack([(arm.G(q1d + h * e) - arm.G(q1d - h * e)) / (2 * h) for e in np.eye(fj.n)])
+        q2d, dq2d = q1d + G / fj.stiffness, dq1d + dG @ dq1d / fj.stiffness
+        want = kp * (q2d - q2) + kv * (dq2d - v2) + G
+        got = law(0.0, measurement(0.0, {"q2": q2, "v2": v2}, "PDGravity"), ref)
+        tol = 1e-12 if name == "panda" else 1e-6
+        np.testing.assert_allclose(got, want, rtol=0, atol=tol * (1 + np.abs(want).max()))

@@ -501,3 +501,19 @@ def test_cartesian_move_refusals(panda):
     narrow.position_limits = (Q0_PANDA - 0.05, Q0_PANDA + 0.05)
     with pytest.raises(ConfigError, match="violates the position limits"):
         cartesian_line(narrow, Q0_PANDA, p0 + np.array([0.0, 0.2, 0.0]), 1.0)
+
+
+def test_reference_sample_shifted_is_the_taylor_expansion():
+    """ReferenceSample.shifted(dt) (one (5, 5) Taylor map) equals the 4th-order expansion written out."""
+    from flexarm.signals import ReferenceSample
+
+    rng = np.random.default_rng(5)
+    r = ReferenceSample(0.3, *(rng.normal(size=3) for _ in range(5)), np.ones(3))
+    assert r.shifted(0.0) is r
+    for dt in (1e-4, -1e-4, 0.02):
+        s = r.shifted(dt)
+        d = [dt**k / np.prod(range(1, k + 1)) for k in range(5)]
+        want = [sum(d[j] * r.derivative(i + j) for j in range(5 - i)) for i in range(5)]
+        for i in range(5):
+            np.testing.assert_allclose(s.derivative(i), want[i], rtol=1e-15, atol=1e-15)
+        assert s.t == pytest.approx(0.3 + dt) and s.x is r.x

@@ -8,9 +8,11 @@ level. All vectors are float64 arrays of shape ``(n,)`` in SI units (rad, rad/s,
 
 from __future__ import annotations
 
+import functools
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -18,9 +20,9 @@ import numpy as np
 SIGNALS = frozenset({"q1", "v1", "q2", "v2", "a2"})
 
 
-@dataclass(frozen=True)
-class ReferenceSample:
-    """Desired link motion at one instant.
+class ReferenceSample(NamedTuple):
+    """Desired link motion at one instant (immutable; a named tuple, so the simulator builds one per
+    sample from its tabulated rows at the cost of a tuple).
 
     Attributes
     ----------
@@ -51,16 +53,20 @@ class ReferenceSample:
         differentiates its desired motor trajectory along the predicted motion."""
         if dt == 0.0:
             return self
-        d1, d2, d3, d4 = dt, dt * dt / 2, dt**3 / 6, dt**4 / 24
-        return ReferenceSample(
-            self.t + dt,
-            self.q + d1 * self.dq + d2 * self.ddq + d3 * self.d3q + d4 * self.d4q,
-            self.dq + d1 * self.ddq + d2 * self.d3q + d3 * self.d4q,
-            self.ddq + d1 * self.d3q + d2 * self.d4q,
-            self.d3q + d1 * self.d4q,
-            self.d4q,
-            self.x,
-        )
+        rows = _taylor(float(dt)) @ np.stack(self[1:6])  # (q, q̇, q̈, q⁽³⁾, q⁽⁴⁾) at t + dt
+        return ReferenceSample(self.t + dt, *rows, self.x)
+
+
+@functools.lru_cache(maxsize=64)
+def _taylor(dt: float) -> np.ndarray:
+    """The (5, 5) map of (q, q̇, q̈, q⁽³⁾, q⁽⁴⁾) at t to their 4th-order Taylor values at t + dt:
+    entry (i, j) = dt^(j-i) / (j-i)! for j >= i (laws shift by the same few dt every sample)."""
+    T = np.zeros((5, 5))
+    for i in range(5):
+        for j in range(i, 5):
+            T[i, j] = dt ** (j - i) / math.factorial(j - i)
+    T.flags.writeable = False
+    return T
 
 
 @runtime_checkable

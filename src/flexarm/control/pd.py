@@ -55,18 +55,21 @@ class PDGravity(Law):
         self.model = model
         self.kp = gain(kp, model, "kp")
         self.kv = gain(kv, model, "kv", positive=False)
-        # expanded once: u = Kp(q1d - q2) + Kv(q̇1d - q̇2) + (1 + Kp/Ks) G + (Kv/Ks) ∂G/∂q q̇1d
-        self._g_gain = 1.0 + self.kp / model.stiffness
-        self._dg_gain = self.kv / model.stiffness
-        self._plain = model.arm.model.nq == model.n  # no continuous joints: angles are Pinocchio's q
+        # expanded once: u = Kp(q1d - q2) + Kv(q̇1d - q̇2) + (1 + Kp/Ks) G + (Kv/Ks) ∂G/∂q q̇1d, i.e.
+        # u = K z with z = (q1d, q̇1d, q2, q̇2, G, ∂G/∂q q̇1d) and the gain matrix K (n, 6n) below:
+        # one stacked product instead of ten small-array operations per sample
+        blocks = (self.kp, self.kv, -self.kp, -self.kv, 1.0 + self.kp / model.stiffness, self.kv / model.stiffness)
+        self._K = np.hstack([np.diag(b) for b in blocks])
+        arm = model.arm
+        self._pin = arm.model, arm.model.createData()
+        self._config = None if arm.model.nq == model.n else arm.config  # continuous joints: cos/sin form
 
     def __call__(self, t, y, ref):
-        arm = self.model.arm
-        qp = ref.q if self._plain else arm.config(ref.q)
-        g = pin.computeGeneralizedGravity(arm.model, arm.data, qp)
-        dG = pin.computeGeneralizedGravityDerivatives(arm.model, arm.data, qp)
-        return (self.kp * (ref.q - y.q2) + self.kv * (ref.dq - y.v2) + self._g_gain * g
-                + self._dg_gain * (dG @ ref.dq))
+        q1d, dq1d = ref.q, ref.dq
+        model, data = self._pin
+        # one Pinocchio pass: the gravity derivatives ∂G/∂q, and G itself left in data.g on the way
+        dG = pin.computeGeneralizedGravityDerivatives(model, data, q1d if self._config is None else self._config(q1d))
+        return self._K.dot(np.concatenate((q1d, dq1d, y.q2, y.v2, data.g, dG.dot(dq1d))))
 
 
 class RigidComputedTorque(Law):

@@ -116,12 +116,19 @@ class _Tracking(Law):
         self.d2 = BackwardDifference(self.T, self.n)
         self._log: dict[str, np.ndarray] = {}
 
+    #: the law adapts P (then Y_d is formed every sample); otherwise θd comes from the law's link model
+    adaptive = False
+
     # θd of (5.3.1)/(5.4.8)/(5.5.9) at (q1, v1) (measured or estimated) and parameters P
-    def regressor_terms(self, ref: ReferenceSample, q1, v1):
+    def reference_terms(self, ref: ReferenceSample, q1, v1):
+        """(q̇r, q̈r, s, e): e = q1 - q1d, q̇r = q̇1d - K1 e, q̈r = q̈1d - K1 ė, s = q̇1 - q̇r."""
         e = q1 - ref.q
         qr_dot = ref.dq - self.K1 * e
         qr_ddot = ref.ddq - self.K1 * (v1 - ref.dq)
-        s = v1 - qr_dot
+        return qr_dot, qr_ddot, v1 - qr_dot, e
+
+    def regressor_terms(self, ref: ReferenceSample, q1, v1):
+        qr_dot, qr_ddot, s, e = self.reference_terms(ref, q1, v1)
         Y = self.model.link_regressor(q1, v1, qr_ddot, v_ref=qr_dot, drop_zero=True)
         return Y, s, e
 
@@ -129,18 +136,32 @@ class _Tracking(Law):
         Y, s, e = self.regressor_terms(ref, q1, v1)
         return Y @ P + self.Ks * ref.q - self.K2 * s, Y, s, e
 
+    def theta_d_model(self, ref, q1, v1):
+        """(θd, s, e) at the law's own parameters (``self.links``, = P when the law does not adapt): Y_d P
+        evaluated as M q̈r + C(q1, q̇1) q̇r + G + D q̇r by RNEA, without forming Y_d (same value to
+        round-off, ~3x cheaper)."""
+        qr_dot, qr_ddot, s, e = self.reference_terms(ref, q1, v1)
+        return self.links.slotine_li(q1, v1, qr_ddot, qr_dot) + self.Ks * ref.q - self.K2 * s, s, e
+
     def theta_d_derivatives(self, ref, q1, v1, q2, v2, P, dP=None):
-        """(θd, θ̇d, θ̈d, Y_d, s, e) analytically or digitally."""
-        th, Y, s, e = self.theta_d(ref, q1, v1, P)
+        """(θd, θ̇d, θ̈d, Y_d, s, e) analytically or digitally (Y_d only for an adaptive law, else None)."""
+        if self.adaptive:
+            th, Y, s, e = self.theta_d(ref, q1, v1, P)
+        else:
+            (th, s, e), Y = self.theta_d_model(ref, q1, v1), None
         if self.derivatives == "digital":
             dth = self.d1(th)
             return th, dth, self.d2(dth), Y, s, e
         self._jet_model.link_damping = self.links.D
         a1, j1 = link_jet(self._jet_model, q1, v1, q2, v2)
-        Pdot = np.zeros_like(P) if dP is None else dP
+        if self.adaptive:
+            Pdot = np.zeros_like(P) if dP is None else dP
 
-        def fn(tau, q, v):
-            return self.theta_d(ref.shifted(tau), q, v, P + tau * Pdot)[0]
+            def fn(tau, q, v):
+                return self.theta_d(ref.shifted(tau), q, v, P + tau * Pdot)[0]
+        else:
+            def fn(tau, q, v):
+                return th if tau == 0.0 else self.theta_d_model(ref.shifted(tau), q, v)[0]
 
         _, dth, ddth = derivatives_along(fn, q1, v1, a1, j1)
         return th, dth, ddth, Y, s, e
@@ -336,6 +357,8 @@ class AdaptiveObserverTracking(ObserverTracking):
         Feed P̂ to the observer's β̂, M̂ every sample (default False: the observer keeps the nominal P0
         and its robust term covers the box, as in the Δβ bound of 5.5.1).
     """
+
+    adaptive = True
 
     def __init__(self, model, *, P0, lower, upper, adaptation=0.4, K1=1.0, K2=50.0, K3, K4, observer=None,
                  sample_time=0.002, derivatives="analytic", acceleration_feedback: float = 1.0,

@@ -186,11 +186,11 @@ class RobustSlidingObserver(SlidingObserver):
     def extra_acceleration(self, x1, x2h, theta, w):
         """t of (5.5.7) with the surrogate w for x̃2 and a boundary layer (module docstring)."""
         if self._no_rho:
-            return 0.0
+            return None
         z = self.zeta(x2h, x1, theta)
         self.last_zeta = z
         if z == 0.0:
-            return 0.0
+            return None
         delta = self.t_layer * z * self.layer_time
         return z * w / (math.sqrt(float(w @ w)) + delta)
 

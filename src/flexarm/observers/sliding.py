@@ -88,6 +88,7 @@ class LinkModel:
         self.n = model.n
         self.pin_model = self.arm.model.copy()
         self.data = self.pin_model.createData()
+        self._plain = self.pin_model.nq == self.n
         self._pi0 = np.array(self.arm.pi, dtype=float)
         self._Kpinv = np.linalg.pinv(self.base.K)
         self.P = None
@@ -119,19 +120,31 @@ class LinkModel:
         self.D = P[self.r:].copy()
 
     # ------------------------------------------------------------------ dynamics with these parameters
+    # (Pinocchio returns fresh arrays; angles are its configuration unless a joint is continuous)
+    def _q(self, q):
+        return q if self._plain else self.arm.config(q)
+
     def forward(self, q, v, tau) -> np.ndarray:
         """M⁻¹(τ - C(q, v) v - G - D v) by ABA."""
-        return pin.aba(self.pin_model, self.data, self.arm.config(q), v, tau - self.D * v).copy()
+        return pin.aba(self.pin_model, self.data, self._q(q), v, tau - self.D * v)
+
+    def slotine_li(self, q, v, a, v_ref) -> np.ndarray:
+        """M a + C(q, v) v_ref + G + D v_ref = Y_d P1 (the regressor's Slotine-Li form) without forming
+        Y_d: RNEA(q, v, a) + C(q, v)(v_ref - v) (Pinocchio's C is the Christoffel form, so C(q, v) w is the
+        bilinear term Y_d's polarisation builds)."""
+        qp = self._q(q)
+        rnea = pin.rnea(self.pin_model, self.data, qp, v, a)
+        return rnea + pin.computeCoriolisMatrix(self.pin_model, self.data, qp, v).dot(v_ref - v) + self.D * v_ref
 
     def coriolis(self, q, v) -> np.ndarray:
-        return pin.computeCoriolisMatrix(self.pin_model, self.data, self.arm.config(q), v).copy()
+        return pin.computeCoriolisMatrix(self.pin_model, self.data, self._q(q), v)
 
     def mass(self, q) -> np.ndarray:
-        M = pin.crba(self.pin_model, self.data, self.arm.config(q))
-        return np.triu(M) + np.triu(M, 1).T
+        """M(q) (the pin 4 binding of crba returns it symmetric, both triangles filled)."""
+        return pin.crba(self.pin_model, self.data, self._q(q))
 
     def gravity(self, q) -> np.ndarray:
-        return pin.computeGeneralizedGravity(self.pin_model, self.data, self.arm.config(q)).copy()
+        return pin.computeGeneralizedGravity(self.pin_model, self.data, self._q(q))
 
     def check_positive(self, qs) -> float:
         """Smallest eigenvalue of M over the configurations ``qs`` (must be > 0)."""
@@ -181,11 +194,16 @@ class SlidingObserver:
         if int(substeps) != substeps or substeps < 1:
             raise ConfigError(f"substeps must be a positive integer, got {substeps!r}")
         self.m = int(substeps)
+        sj = np.arange(2 * self.m + 1) / (2 * self.m)  # RK4 instants over one sample, in units of T
+        self._hermite = np.stack([2 * sj**3 - 3 * sj**2 + 1, sj**3 - 2 * sj**2 + sj, -2 * sj**3 + 3 * sj**2,
+                                  sj**3 - sj**2], axis=1)  # h00, h10, h01, h11
+        self._quadratic = np.stack([np.ones_like(sj), sj - 1.0, (sj - 1.0) ** 2], axis=1)
         tau_b = self.T / 4 if layer_time is None else layer_time
         if not (np.isfinite(tau_b) and tau_b >= 0):
             raise ConfigError(f"layer_time must be finite and >= 0 [s], got {layer_time!r}")
         self.layer_time = float(tau_b)
         self.phi = self.L1 * self.layer_time
+        self._slope = self.L1 / self.phi if self.layer_time > 0 else None  # Λ1/φ = 1/τ_b
         self.links = LinkModel(model, P)
         self.Ks, self.Jm, self.Dm = model.stiffness, model.rotor_inertia, model.motor_damping
         self.x1_offset = np.zeros(n) if x1_offset is None else np.asarray(x1_offset, dtype=float)
@@ -213,23 +231,29 @@ class SlidingObserver:
         """w = Λ1 sgn(x̃1), or Λ1 sat(x̃1/φ) inside the boundary layer."""
         if self.layer_time == 0.0:
             return self.L1 * np.sign(x1_tilde)
-        return self.L1 * np.clip(x1_tilde / self.phi, -1.0, 1.0)
+        return np.minimum(np.maximum(self._slope * x1_tilde, -self.L1), self.L1)  # Λ1 sat(x̃1/φ), slope Λ1/φ
 
-    def extra_acceleration(self, x1, x2h, theta, w) -> np.ndarray:
-        """Hook for the robust compensation t of (5.5.1); zero here."""
-        return 0.0
+    def extra_acceleration(self, x1, x2h, theta, w):
+        """Hook for the robust compensation t of (5.5.1); None (no term) here."""
+        return None
 
     def rhs(self, x1, theta, x1h, x2h):
-        """(x̂̇1, x̂̇2) of (5.4.2) with Λ2 of (5.4.7)."""
+        """(x̂̇1, x̂̇2) of (5.4.2) with Λ2 of (5.4.7):
+
+            x̂̇1 = Γ1 x̃1 + w + x̂2,   x̂̇2 = Γ2 x̃1 + M̂⁻¹(θ - Ks x1 - Ĉ(x1, x̂2) x̂2 - Ĝ - D̂ x̂̇1' + (Q - Ĉ) w),
+
+        with x̃1 = x1 - x̂1, w the injection and x̂̇1' = w + x̂2: β + M⁻¹θ + Λ2 w in one ABA."""
         lm = self.links
         xt = x1 - x1h
         w = self.injection(xt)
-        Cw = lm.coriolis(x1, x2h) @ w
-        tau = theta - self.Ks * x1 + (self.Q - lm.D) * w - Cw  # β + M⁻¹θ + Λ2 sgn in one ABA (D x̂2 inside)
+        wv = w + x2h
+        qp = lm._q(x1)
+        Cw = pin.computeCoriolisMatrix(lm.pin_model, lm.data, qp, x2h).dot(w)
+        tau = theta - self.Ks * x1 + self.Q * w - Cw - lm.D * wv
         self.evaluations += 1
-        dx1 = self.G1 * xt + w + x2h
-        dx2 = self.G2 * xt + lm.forward(x1, x2h, tau) + self.extra_acceleration(x1, x2h, theta, w)
-        return dx1, dx2
+        dx2 = self.G2 * xt + pin.aba(lm.pin_model, lm.data, qp, x2h, tau)
+        extra = self.extra_acceleration(x1, x2h, theta, w)
+        return self.G1 * xt + wv, dx2 if extra is None else dx2 + extra
 
     def _initialise(self, y: Measurement) -> None:
         """x̂1(0): link position at rest consistent with q2 (q1 = q2 - Ks⁻¹ G(q1), fixed point), x̂2(0) = q̇2."""
@@ -270,25 +294,18 @@ class SlidingObserver:
         b = (A3 - A2) + 2.0 * c
         a = A3 + 0.5 * b - c / 3.0
         q1c = a
-
-        def inputs(s):  # s in [0, 1] over [t_{k-1}, t_k]: x1 = p(s - 1); q2 cubic Hermite
-            s2, s3 = s * s, s * s * s
-            h00, h10, h01, h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
-            q2 = h00 * q20 + h10 * T * v20 + h01 * q21 + h11 * T * v21
-            tau = s - 1.0
-            return a + b * tau + c * tau * tau, self.Ks * q2
-
+        # the inputs at the 2m + 1 RK4 instants s_j = j / 2m of [t_{k-1}, t_k], all at once:
+        # x1 = p(s - 1) = a + b τ + c τ² (τ = s - 1), θ = Ks q2 with q2 the cubic Hermite of (q2, T q̇2)
+        X1 = self._quadratic @ np.stack((a, b, c))
+        TH = self.Ks * (self._hermite @ np.stack((q20, T * v20, q21, T * v21)))
         x1h, x2h = self.x1_hat, self.x2_hat
         h = T / m
         for i in range(m):
-            s0 = i / m
-            xa, ta = inputs(s0)
-            xb, tb = inputs(s0 + 0.5 / m)
-            xc, tc = inputs(s0 + 1.0 / m)
-            k1 = self.rhs(xa, ta, x1h, x2h)
-            k2 = self.rhs(xb, tb, x1h + 0.5 * h * k1[0], x2h + 0.5 * h * k1[1])
-            k3 = self.rhs(xb, tb, x1h + 0.5 * h * k2[0], x2h + 0.5 * h * k2[1])
-            k4 = self.rhs(xc, tc, x1h + h * k3[0], x2h + h * k3[1])
+            j = 2 * i  # instants j (start), j + 1 (middle), j + 2 (end) of RK4 step i
+            k1 = self.rhs(X1[j], TH[j], x1h, x2h)
+            k2 = self.rhs(X1[j + 1], TH[j + 1], x1h + 0.5 * h * k1[0], x2h + 0.5 * h * k1[1])
+            k3 = self.rhs(X1[j + 1], TH[j + 1], x1h + 0.5 * h * k2[0], x2h + 0.5 * h * k2[1])
+            k4 = self.rhs(X1[j + 2], TH[j + 2], x1h + h * k3[0], x2h + h * k3[1])
             x1h = x1h + h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
             x2h = x2h + h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
         self.x1_hat, self.x2_hat, self.q1c = x1h, x2h, q1c

@@ -28,6 +28,7 @@ import subprocess
 import sys
 import tempfile
 import warnings
+import weakref
 from pathlib import Path
 
 import numpy as np
@@ -176,6 +177,7 @@ class NativePlant:
         self._rk4 = lib.fj_rk4
         self._first_bad = lib.fj_first_bad
         self._bound = None
+        self.origin = None  # (weakref to the plant, its fingerprint), set by native_plant
 
     def bind(self, X: np.ndarray, U: np.ndarray, h: float, m: int, bound: float):
         """Bind a run's buffers (C-contiguous float64, X (N, 4n) with X[0] set, U (N, n)); returns
@@ -187,6 +189,11 @@ class NativePlant:
         self._bound = (X, U)  # keep the buffers alive while bound
         self.lib.fj_bind(self.handle, X.ctypes.data, U.ctypes.data, X.shape[0], float(h), int(m), float(bound))
         return functools.partial(self.lib.fj_advance, self.handle)
+
+    def unbind(self) -> None:
+        """Forget the run's buffers (the C side keeps no pointer to them)."""
+        self.lib.fj_bind(self.handle, None, None, 0, 0.0, 0, 0.0)
+        self._bound = None
 
     def __del__(self):
         handle = getattr(self, "handle", None)
@@ -215,16 +222,54 @@ class NativePlant:
         return out
 
 
+#: idle compiled twins per plant, reused by the next run on the same plant (loading the serialised
+#: Pinocchio model costs ~0.2 ms for scara2, ~0.5 ms for panda): {plant: (fingerprint, [NativePlant])}
+_idle: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _fingerprint(plant) -> tuple:
+    """What a compiled twin copies from ``plant``: its Pinocchio model (by identity; flexarm never edits a
+    model in place) and the joint parameter values (the arrays are writable)."""
+    return (id(plant.arm.model), *(np.asarray(a, dtype=float).tobytes() for a in
+                                   (plant.stiffness, plant.link_damping, plant.motor_damping, plant.rotor_inertia)))
+
+
 def native_plant(plant, disturbances=()) -> NativePlant | None:
-    """A :class:`NativePlant` for ``plant`` when enabled, supported and buildable, else None."""
+    """A :class:`NativePlant` for ``plant`` when enabled, supported and buildable, else None. A twin handed
+    back by :func:`release` after an earlier run on the same, unchanged plant is reused."""
     if not enabled() or not supports(plant, disturbances):
         return None
     lib = library()
     if lib is None:
         return None
+    key = _fingerprint(plant)
+    entry = _idle.get(plant)
+    if entry is not None and entry[0] == key and entry[1]:
+        try:
+            return entry[1].pop()
+        except IndexError:  # another thread took the last one
+            pass
     try:
-        return NativePlant(plant, lib)
+        native = NativePlant(plant, lib)
+        native.origin = (weakref.ref(plant), key)
+        return native
     except Exception as exc:
         warnings.warn(f"flexarm: native plant step unavailable, using the Python path ({exc})",
                       RuntimeWarning, stacklevel=2)
         return None
+
+
+def release(native: NativePlant | None) -> None:
+    """Hand a twin back after a run (its buffers unbound) for the next run on the same plant."""
+    origin = getattr(native, "origin", None)
+    if origin is None:
+        return
+    plant = origin[0]()
+    if plant is None or _fingerprint(plant) != origin[1]:
+        return
+    native.unbind()
+    entry = _idle.setdefault(plant, (origin[1], []))
+    if entry[0] != origin[1]:
+        _idle[plant] = entry = (origin[1], [])
+    if len(entry[1]) < 4:
+        entry[1].append(native)

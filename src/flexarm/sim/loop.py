@@ -23,17 +23,27 @@ from flexarm.sim._native import native_plant
 RK4_STEP_FACTOR = 0.5
 
 
-def fastest_mode(plant, reference, points: int = 16) -> float:
+def mode_times(reference, points: int = 16) -> np.ndarray:
+    """The instants [s] at which :func:`fastest_mode` linearises the plant along ``reference``."""
+    return np.linspace(0.0, reference.duration, points)
+
+
+def fastest_mode(plant, reference=None, points: int = 16, *, configurations=None) -> float:
     """max |λ| [1/s] of the linearised plant over ``points`` configurations of the reference.
 
-    The same numbers as ``max(plant.modes(reference(t).q).fastest for t in ts)``, batched: the reference
-    is tabulated at once (``reference.sample``, when it has one) and the state matrices of all points
-    go through one stacked ``solve``/``eigvals`` (the per-point LAPACK calls are the same)."""
-    ts = np.linspace(0.0, reference.duration, points)
-    if hasattr(reference, "sample"):
-        qs = np.asarray(reference.sample(ts)["q"], dtype=float)
+    The same numbers as ``max(plant.modes(reference(t).q).fastest for t in mode_times(reference))``,
+    batched: the reference is tabulated at once (``reference.sample``, when it has one) and the state
+    matrices of all points go through one stacked ``solve``/``eigvals`` (the per-point LAPACK calls are
+    the same). ``configurations`` (P, n): the link angles q1d at those instants, when the caller has
+    already tabulated them (the simulator does, in the same ``sample`` call as its sample grid)."""
+    if configurations is not None:
+        qs = np.asarray(configurations, dtype=float)
     else:
-        qs = [reference(float(t)).q for t in ts]
+        ts = mode_times(reference, points)
+        if hasattr(reference, "sample"):
+            qs = np.asarray(reference.sample(ts)["q"], dtype=float)
+        else:
+            qs = [reference(float(t)).q for t in ts]
     arm, n = plant.link_arm(), plant.n
     # (M_f, D_f, K_f) of every point as ``linearized_matrices`` builds them, stacked
     P = len(qs)
@@ -73,22 +83,28 @@ def measurement(t: float, values: dict, source: str) -> Measurement:
     set as instance attributes, so reading ``y.q2`` is a plain attribute lookup (reading an undeclared
     signal still goes through ``Measurement.__getattr__`` and raises MeasurementError)."""
     meas = _new(Measurement)
-    meas.__dict__.update(values)
-    meas.t, meas.values, meas.source = t, values, source
+    meas.__dict__ = {"t": t, "values": values, "source": source, **values}
     return meas
 
 
 _new = object.__new__
 
 
+def check_sample_time(sample_time) -> float:
+    """The control period T [s] as a float; ConfigError unless it is a finite number > 0."""
+    if not (isinstance(sample_time, (int, float)) and np.isfinite(sample_time) and sample_time > 0):
+        raise ConfigError(f"sample_time must be a finite number > 0 [s], got {sample_time!r}")
+    return float(sample_time)
+
+
 class ClosedLoop:
     """The plant, the law, the sensors (and an optional observer) advanced one sample at a time."""
 
     def __init__(self, plant, controller, reference, *, sample_time: float, sensors, disturbances=(),
-                 observer=None, substeps: int | None = None, method: str = "rk4", torque_limit=None):
+                 observer=None, substeps: int | None = None, method: str = "rk4", torque_limit=None,
+                 mode_configurations=None):
         n = plant.n
-        if not (isinstance(sample_time, (int, float)) and np.isfinite(sample_time) and sample_time > 0):
-            raise ConfigError(f"sample_time must be a finite number > 0 [s], got {sample_time!r}")
+        check_sample_time(sample_time)
         if getattr(reference, "n", n) != n:
             raise ConfigError(f"the reference has {reference.n} joints, the plant {n}")
         for who, obj in (("controller", controller), ("observer", observer)):
@@ -114,7 +130,7 @@ class ClosedLoop:
         self.native = native_plant(plant, self.disturbances) if method == "rk4" else None
         self.sensors = sensors
         self.chain = sensors.start(plant, self.T)
-        self.fastest = fastest_mode(plant, reference)
+        self.fastest = fastest_mode(plant, reference, configurations=mode_configurations)
         self.substeps = int(substeps) if substeps else max(1, int(np.ceil(self.T * self.fastest / RK4_STEP_FACTOR)))
         self.limit = None
         if torque_limit is not None:

@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import time
+from itertools import repeat
 
 import numpy as np
 
 from flexarm.errors import ConfigError, DivergenceError
 from flexarm.signals import SIGNALS, Measurement, ReferenceSample
-from flexarm.sim.loop import ClosedLoop
+from flexarm.sim._native import release
+from flexarm.sim.loop import ClosedLoop, check_sample_time, mode_times
 from flexarm.sim.result import REF_KEYS, Result
 from flexarm.sim.sensors import Sensors
 
@@ -68,112 +70,40 @@ def simulate(plant, controller, reference, *, duration: float | None = None, sam
         raise ConfigError(f"duration must be a finite number > 0 [s], got {duration!r}")
     if duration > T_ref + 1e-9:
         raise ConfigError(f"duration {duration} s is longer than the reference ({T_ref} s)")
-    loop = ClosedLoop(plant, controller, reference, sample_time=sample_time, sensors=sensors or Sensors(),
-                      disturbances=disturbances, observer=observer, substeps=substeps, method=method,
-                      torque_limit=torque_limit)
-    n, T = plant.n, loop.T
+    T = check_sample_time(sample_time)
     N = int(np.floor(duration / T + 1e-9)) + 1
-    r0 = reference(0.0)
-    x = plant.state(r0.q, r0.dq, None, r0.dq) if x0 is None else np.array(x0, dtype=float)
+    t = np.arange(N) * T
+    # the sample grid and the points where the fastest mode is sized, tabulated in one go
+    R, ee_ref, modes_q = _tabulate_reference(reference, t, mode_times(reference))
+    loop = ClosedLoop(plant, controller, reference, sample_time=T, sensors=sensors or Sensors(),
+                      disturbances=disturbances, observer=observer, substeps=substeps, method=method,
+                      torque_limit=torque_limit, mode_configurations=modes_q)
+    n = plant.n
+    q0, dq0 = R["q"][0], R["dq"][0]
+    x = plant.state(q0, dq0, None, dq0) if x0 is None else np.array(x0, dtype=float)
     if x.shape != (4 * n,) or not np.all(np.isfinite(x)):
         raise ConfigError(f"x0 must be a finite state of shape ({4 * n},), got shape {x.shape}")
 
-    t = np.arange(N) * T
     X, U = np.empty((N, 4 * n)), np.empty((N, n))
-    R = {key: np.empty((N, n)) for key in REF_KEYS}
-    ee_ref = np.empty((N, 3)) if r0.x is not None else None
+    X[0] = x
     Y = {s: np.empty((N, n)) for s in sorted(SIGNALS)}
-    internals: dict[str, list] = {}
+    internals = _Recorder(N)
     bar = _progress(N) if progress else None
-    status, failure, wall = "ok", None, time.perf_counter()
-    k_done = 0
-    _tabulate_reference(reference, t, R, ee_ref)
-    # Hot loop: buffers preallocated, validation done once above. With ideal sensors the law reads views
-    # of the state row (what the sensor chain would hand it) and Y is filled from X after the loop; with
-    # the compiled plant step the next state is written straight into X[k + 1] (divergence checked in C++).
-    native, chain = loop.native, loop.chain
-    ideal = chain.ideal
-    need_a2 = "a2" in loop.needed
-    s1, s2, s3, s4 = slice(0, n), slice(n, 2 * n), slice(2 * n, 3 * n), slice(3 * n, 4 * n)
-    views = [(sig, sl) for sig, sl in zip(("q1", "v1", "q2", "v2"), (s1, s2, s3, s4), strict=True)
-             if sig in loop.needed]
-    new, asarray = object.__new__, np.asarray
-    direct = ideal and observer is None and set(loop._ctl_keys) == loop.needed
-    ctl_name, shape_u, limit = loop.ctl_name, (n,), loop.limit
-    Rq, Rdq, Rddq, Rd3q, Rd4q = (R[key] for key in REF_KEYS)
+    wall = time.perf_counter()
     from flexarm.control._common import Law
 
     # a law that logs nothing (Law's default internals) is not asked every sample
     silent = getattr(type(controller), "internals", None) is Law.internals
     logs = (hasattr(controller, "internals") and not silent) or observer is not None
-    h, m = T / loop.substeps, loop.substeps
-    X[0] = x
-    if native is not None:
-        advance = native.bind(X, U, h, m, runaway)
-    internals_of = getattr(controller, "internals", None)
-    try:
-        for k in range(N):
-            xk = X[k]
-            r = new(ReferenceSample)  # ReferenceSample(t[k], q, dq, ddq, d3q, d4q, x) without the frozen __init__
-            r.__dict__.update({"t": t[k], "q": Rq[k], "dq": Rdq[k], "ddq": Rddq[k], "d3q": Rd3q[k], "d4q": Rd4q[k],
-                               "x": None if ee_ref is None else ee_ref[k]})
-            if ideal:
-                y = {sig: xk[sl] for sig, sl in views}
-                if need_a2:
-                    y["a2"] = np.zeros(n) if k == 0 else (xk[s4] - X[k - 1, s4]) / T  # (5.7)
-            else:
-                y = chain.measure(xk[s1], xk[s2], xk[s3], xk[s4])
-                for sig in Y:
-                    Y[sig][k] = y[sig]
-            if direct:  # loop.decide inlined (ideal sensors, no observer: y holds exactly the law's signals)
-                tk = k * T
-                meas = new(Measurement)  # as loop.measurement builds it
-                meas.__dict__ = {**y, "t": tk, "values": y, "source": ctl_name}
-                if k == 0:
-                    controller.reset(tk, meas, r)
-                u = asarray(controller(tk, meas, r), dtype=float)
-                if u.shape != shape_u:
-                    raise ConfigError(f"{ctl_name} returned u of shape {u.shape}, expected ({n},)")
-                if limit is not None:
-                    u = np.clip(u, -limit, limit)
-                est = None
-            else:
-                u, est = loop.decide(k, y, r, first=(k == 0))
-            if logs:
-                items = internals_of() if internals_of is not None else None
-                if items or est is not None:
-                    for name, val in _log_items(items, est):
-                        internals.setdefault(name, []).append(np.array(val, dtype=float))
-            U[k] = u
-            k_done = k + 1
-            if native is not None:  # checks U[k], steps into X[k + 1] (if any) and checks it, in C++
-                code = advance(k)
-                if code >= 4 * n:
-                    status, failure = "diverged", (t[k], "u", code - 4 * n,
-                                                   f"{loop.ctl_name} returned a non-finite torque")
-                    break
-                if k == N - 1:
-                    break
-                bad = None if code < 0 else code
-            else:
-                bad = _divergence(u, 1e300)
-                if bad is not None:
-                    status, failure = "diverged", (t[k], "u", bad, f"{loop.ctl_name} returned a non-finite torque")
-                    break
-                if k == N - 1:
-                    break
-                x_next = loop.advance(k, xk, u)
-                bad = _divergence(x_next, runaway)
-                if bad is None:
-                    X[k + 1] = x_next
-            if bad is not None:
-                why = "the plant state became non-finite or ran away"
-                status, failure = "diverged", (t[k + 1], *_which(bad, n), why)
-                break
-            if bar is not None:
-                bar.update(1)
-    except KeyboardInterrupt:  # Ctrl-C: keep what finished
-        status = "interrupted"
+    # rows (t, q1d, q̇1d, q̈1d, q1d⁽³⁾, q1d⁽⁴⁾, x_d) of the tabulated reference, one ReferenceSample each
+    ref_rows = zip(t.tolist(), *(R[key] for key in REF_KEYS), repeat(None) if ee_ref is None else ee_ref,
+                   strict=False)  # repeat(None) is endless
+    ideal = loop.chain.ideal
+    if (loop.native is not None and ideal and observer is None and not logs and bar is None and loop.limit is None
+            and set(loop._ctl_keys) == loop.needed and "a2" not in loop.needed):
+        k_done, status, failure = _direct_loop(loop, X, U, ref_rows, runaway)
+    else:
+        k_done, status, failure = _general_loop(loop, X, U, Y, ref_rows, internals, bar, logs, runaway)
     if bar is not None:
         bar.close()
     if ideal and k_done:
@@ -181,8 +111,9 @@ def simulate(plant, controller, reference, *, duration: float | None = None, sam
     wall = time.perf_counter() - wall
     result = _result(plant, controller, loop, t[:k_done], X[:k_done], U[:k_done],
                      {key: v[:k_done] for key, v in R.items()}, {s: v[:k_done] for s, v in Y.items()},
-                     {name: np.stack(vals[:k_done]) for name, vals in internals.items()},
+                     internals.arrays(k_done),
                      None if ee_ref is None else ee_ref[:k_done], status, wall)
+    release(loop.native)  # the compiled twin goes back to the pool for the next run on this plant
     if failure is not None:
         t_fail, part, joint, why = failure
         jname = plant.arm.joint_names[joint]
@@ -196,6 +127,108 @@ def simulate(plant, controller, reference, *, duration: float | None = None, sam
     return result
 
 
+def _signal_rows(X: np.ndarray, n: int, signals) -> list[tuple[str, list]]:
+    """Per measured state signal, the list of its row views into X (rows filled as the run goes):
+    with ideal sensors y[sig] at sample k is X[k, slice of sig]."""
+    return [(sig, list(X[:, i * n:(i + 1) * n])) for i, sig in enumerate(("q1", "v1", "q2", "v2")) if sig in signals]
+
+
+def _direct_loop(loop, X, U, ref_rows, runaway) -> tuple[int, str, tuple | None]:
+    """The hot loop of the common case: ideal sensors, no observer, a law that logs nothing, no
+    saturation, the compiled plant step. Per sample: one ReferenceSample, one Measurement of views of the
+    state row (what the sensor chain would hand the law), the law, one C call that checks U[k], writes
+    X[k + 1] and checks it. Same arithmetic as :func:`_general_loop`; returns (samples done, status,
+    failure)."""
+    n, N = U.shape[1], len(U)
+    controller, ctl_name = loop.controller, loop.ctl_name
+    advance = loop.native.bind(X, U, loop.T / loop.substeps, loop.substeps, runaway)
+    cols = _signal_rows(X, n, loop.needed)
+    new_sample, new, asarray, shape_u = tuple.__new__, object.__new__, np.asarray, (n,)
+    k = -1
+    try:
+        for k, row in enumerate(ref_rows):
+            r = new_sample(ReferenceSample, row)  # = ReferenceSample(*row), without the keyword-parsing __new__
+            y = {sig: col[k] for sig, col in cols}
+            meas = new(Measurement)  # as loop.measurement builds it
+            meas.__dict__ = {"t": row[0], "values": y, "source": ctl_name, **y}
+            if k == 0:
+                controller.reset(row[0], meas, r)
+            u = asarray(controller(row[0], meas, r), dtype=float)
+            if u.shape != shape_u:
+                raise ConfigError(f"{ctl_name} returned u of shape {u.shape}, expected ({n},)")
+            U[k] = u
+            code = advance(k)
+            if code != -1:
+                if code >= 4 * n:
+                    return k + 1, "diverged", (row[0], "u", code - 4 * n, _BAD_TORQUE.format(ctl_name))
+                return k + 1, "diverged", ((k + 1) * loop.T, *_which(code, n), _RUNAWAY)
+    except KeyboardInterrupt:  # Ctrl-C: keep what finished (samples before the one interrupted)
+        return max(k, 0), "interrupted", None
+    return N, "ok", None
+
+
+def _general_loop(loop, X, U, Y, ref_rows, internals: _Recorder, bar, logs, runaway) -> tuple[int, str, tuple | None]:
+    """Every other case: sensor chain, observer, logged internals, saturation, the Python plant step
+    (or the compiled one), progress bar. Returns (samples done, status, failure)."""
+    n, N, T = U.shape[1], len(U), loop.T
+    native, chain, ideal = loop.native, loop.chain, loop.chain.ideal
+    need_a2 = "a2" in loop.needed
+    s4 = slice(3 * n, 4 * n)
+    cols = _signal_rows(X, n, loop.needed)
+    if native is not None:
+        advance = native.bind(X, U, T / loop.substeps, loop.substeps, runaway)
+    internals_of = getattr(loop.controller, "internals", None) if logs else None
+    new_sample = tuple.__new__
+    k_done = 0
+    try:
+        for k, row in enumerate(ref_rows):
+            r = new_sample(ReferenceSample, row)
+            if ideal:
+                y = {sig: col[k] for sig, col in cols}
+                if need_a2:
+                    y["a2"] = np.zeros(n) if k == 0 else (X[k, s4] - X[k - 1, s4]) / T  # (5.7)
+            else:
+                xk = X[k]
+                y = chain.measure(xk[:n], xk[n:2 * n], xk[2 * n:3 * n], xk[3 * n:])
+                for sig in Y:
+                    Y[sig][k] = y[sig]
+            u, est = loop.decide(k, y, r, first=(k == 0))
+            if logs:
+                items = internals_of() if internals_of is not None else None
+                if items:
+                    internals.record(k, items.items())
+                if est is not None:
+                    internals.record(k, (("observer.q1_hat", est.q1), ("observer.v1_hat", est.v1)))
+            U[k] = u
+            k_done = k + 1
+            if native is not None:  # checks U[k], steps into X[k + 1] (if any) and checks it, in C++
+                code = advance(k)
+                if code >= 4 * n:
+                    return k_done, "diverged", (row[0], "u", code - 4 * n, _BAD_TORQUE.format(loop.ctl_name))
+                bad = None if code < 0 else code
+            else:
+                bad = _divergence(u, 1e300)
+                if bad is not None:
+                    return k_done, "diverged", (row[0], "u", bad, _BAD_TORQUE.format(loop.ctl_name))
+                if k == N - 1:
+                    break
+                x_next = loop.advance(k, X[k], u)
+                bad = _divergence(x_next, runaway)
+                if bad is None:
+                    X[k + 1] = x_next
+            if bad is not None:
+                return k_done, "diverged", ((k + 1) * T, *_which(bad, n), _RUNAWAY)
+            if bar is not None:
+                bar.update(1)
+    except KeyboardInterrupt:  # Ctrl-C: keep what finished
+        return k_done, "interrupted", None
+    return k_done, "ok", None
+
+
+_RUNAWAY = "the plant state became non-finite or ran away"
+_BAD_TORQUE = "{} returned a non-finite torque"
+
+
 def _ideal_signals(X, Y, n, T) -> None:
     """What ideal sensors deliver along X (same arithmetic as SensorChain.measure, vectorised)."""
     k = len(X)
@@ -206,28 +239,38 @@ def _ideal_signals(X, Y, n, T) -> None:
     Y["a2"][1:k] = (v2[1:] - v2[:-1]) / T
 
 
-def _tabulate_reference(reference, t, R, ee_ref) -> None:
-    """Fill the reference arrays on the sample grid (vectorised when the reference offers ``sample``)."""
+def _tabulate_reference(reference, t, extra) -> tuple[dict, np.ndarray | None, np.ndarray]:
+    """The reference on the sample grid ``t`` (N,): ({key: (N, n)}, desired end point (N, 3) or None) and
+    q1d at the ``extra`` instants (P, n); one vectorised ``sample`` call when the reference offers it."""
+    N = len(t)
     if hasattr(reference, "sample"):
-        table = reference.sample(t)
-        for key in REF_KEYS:
-            R[key][:] = table[key]
-        if ee_ref is not None:
-            ee_ref[:] = table["x"]
-        return
-    for k, tk in enumerate(t):
-        r = reference(float(tk))
-        for i, key in enumerate(REF_KEYS):
-            R[key][k] = r.derivative(i)
-        if ee_ref is not None:
-            ee_ref[k] = r.x
+        table = reference.sample(np.concatenate([t, extra]))
+        R = {key: np.ascontiguousarray(table[key][:N]) for key in REF_KEYS}
+        x = table.get("x")
+        return R, None if x is None else np.ascontiguousarray(x[:N]), np.asarray(table["q"][N:])
+    samples = [reference(float(tk)) for tk in t]
+    R = {key: np.array([r.derivative(i) for r in samples], dtype=float) for i, key in enumerate(REF_KEYS)}
+    ee_ref = None if samples[0].x is None else np.array([r.x for r in samples], dtype=float)
+    return R, ee_ref, np.array([reference(float(te)).q for te in extra], dtype=float)
 
 
-def _log_items(internals, est):
-    items = list(internals.items()) if internals else []
-    if est is not None:
-        items += [("observer.q1_hat", est.q1), ("observer.v1_hat", est.v1)]
-    return items
+class _Recorder:
+    """What the law (and observer) log, one preallocated (N, ...) buffer per name, row k written at
+    sample k (a copy: laws may reuse their arrays); rows of samples where a name was not logged are NaN."""
+
+    def __init__(self, N: int):
+        self.N, self.buffers = N, {}
+
+    def record(self, k: int, items) -> None:
+        buffers = self.buffers
+        for name, val in items:
+            buf = buffers.get(name)
+            if buf is None:
+                buf = buffers[name] = np.full((self.N, *np.shape(val)), np.nan)
+            buf[k] = val
+
+    def arrays(self, k_done: int) -> dict[str, np.ndarray]:
+        return {name: buf[:k_done] for name, buf in self.buffers.items()}
 
 
 def _divergence(z: np.ndarray, bound: float) -> int | None:

@@ -16,6 +16,7 @@ Recurrences (all k = 1..K, sums over j):
 
 from __future__ import annotations
 
+import functools
 from math import factorial
 
 import numpy as np
@@ -72,21 +73,40 @@ class Jet:
         if not isinstance(other, Jet):
             return Jet(self.c * np.asarray(other, dtype=float))
         a, b = self.c, other.c
-        return Jet([sum(a[j] * b[k - j] for j in range(k + 1)) for k in range(self.order + 1)])
+        K1 = a.shape[0]
+        outer = a[:, None] * b[None, :]  # a_i b_j, shape (K+1, K+1, ...)
+        # (ab)_k = Σ_{i+j=k} a_i b_j: one product with the 0/1 matrix that picks each anti-diagonal
+        return Jet((_cauchy(K1) @ outer.reshape(K1 * K1, -1)).reshape((K1, *outer.shape[2:])))
 
     __rmul__ = __mul__
 
     def __truediv__(self, other) -> Jet:
         if not isinstance(other, Jet):
             return Jet(self.c / np.asarray(other, dtype=float))
-        a, b = self.c, other.c
-        q = []
-        for k in range(self.order + 1):
-            q.append((a[k] - sum(b[j] * q[k - j] for j in range(1, k + 1))) / b[0])
+        a, b = np.broadcast_arrays(self.c, other.c)
+        q = np.empty_like(a)
+        q[0] = a[0] / b[0]
+        for k in range(1, self.order + 1):
+            q[k] = (a[k] - _convolved(b[1:k + 1], q[k - 1::-1])) / b[0]
         return Jet(q)
 
     def __rtruediv__(self, other) -> Jet:
         return self._lift(other) / self
+
+
+@functools.cache
+def _cauchy(K1: int) -> np.ndarray:
+    """S (K+1, (K+1)²) with S[k, i (K+1) + j] = 1 where i + j = k: the truncated Cauchy product as a matmul."""
+    i, j = np.divmod(np.arange(K1 * K1), K1)
+    S = np.zeros((K1, K1 * K1))
+    keep = i + j < K1
+    S[(i + j)[keep], np.flatnonzero(keep)] = 1.0
+    return S
+
+
+def _convolved(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Σ_j x_j y_j over the leading axis (the inner sum of the quotient/sqrt/sin-cos recurrences)."""
+    return (x * y).sum(axis=0)
 
 
 def _factorials(order: int, ndim: int) -> np.ndarray:
@@ -96,17 +116,20 @@ def _factorials(order: int, ndim: int) -> np.ndarray:
 
 def sqrt(a: Jet) -> Jet:
     """√a (needs a_0 > 0)."""
-    r = [np.sqrt(a.c[0])]
+    r = np.empty_like(a.c)
+    r[0] = np.sqrt(a.c[0])
     for k in range(1, a.order + 1):
-        r.append((a.c[k] - sum(r[j] * r[k - j] for j in range(1, k))) / (2.0 * r[0]))
+        r[k] = (a.c[k] - _convolved(r[1:k], r[k - 1:0:-1])) / (2.0 * r[0])
     return Jet(r)
 
 
 def _sin_cos(h: Jet) -> tuple[Jet, Jet]:
-    s, c = [np.sin(h.c[0])], [np.cos(h.c[0])]
+    s, c = np.empty_like(h.c), np.empty_like(h.c)
+    s[0], c[0] = np.sin(h.c[0]), np.cos(h.c[0])
+    jh = np.arange(h.order + 1).reshape((-1,) + (1,) * (h.c.ndim - 1)) * h.c  # j h_j
     for k in range(1, h.order + 1):
-        s.append(sum(j * h.c[j] * c[k - j] for j in range(1, k + 1)) / k)
-        c.append(-sum(j * h.c[j] * s[k - j] for j in range(1, k + 1)) / k)
+        s[k] = _convolved(jh[1:k + 1], c[k - 1::-1]) / k
+        c[k] = -_convolved(jh[1:k + 1], s[k - 1::-1]) / k
     return Jet(s), Jet(c)
 
 
