@@ -15,8 +15,8 @@ Columns:
   * RTF mujoco: the same plant modelled in MuJoCo (per joint two coincident hinges: rotor hinge with
     armature Jm and damping Dm, deflection hinge with stiffness Ks, link damping D through a fixed
     tendon over both), RK4 at the same step, stepped from Python with the same law (reference
-    tabulated beforehand, the law gets the same Measurement/ReferenceSample objects, built the same way). Before timing,
-    MuJoCo is driven open loop by flexarm's torque sequence from the same initial state and its state
+    tabulated in the timing, the law gets the same Measurement/ReferenceSample objects, built the same
+    way). Before timing, MuJoCo is driven open loop by flexarm's torque sequence from the same initial state and its state
     must match flexarm's to 1e-6 (the ``|Δx|`` column);
   * floor: the Pinocchio-call floor of the flexarm run: every Pinocchio call the run makes (counted by
     wrapping the ``pinocchio`` functions for one run; the compiled step's ABA and end-point kinematics
@@ -24,6 +24,13 @@ Columns:
     when the reference has no desired end point of its own) x its per-call cost measured here
     with timeit on the arguments of the run (best of R);
   * law µs: per-sample cost of the law (replayed on the run's own measurements, mean of one pass).
+
+What the flexarm wall time holds and MuJoCo's does not: tabulating the reference is in both; sizing the
+RK4 step from the plant's modes, the end-point kinematics of the Result and the logging of the law's
+internals are flexarm's only (the MuJoCo model is built before its timing starts).
+
+Then (not with ``--quick``) the batched-rollout table of ``bench_batch.py``: 64 rollouts in lockstep
+against 64 sequential runs.
 """
 
 from __future__ import annotations
@@ -33,8 +40,10 @@ import contextlib
 import functools
 import itertools
 import os
+import sys
 import time
 import timeit
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -323,7 +332,7 @@ def run_case(name, plant, make_law, ref, T: float, rounds: int, with_mujoco: boo
 def main(argv=None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=5, help="timed runs per case and path (best is kept)")
-    parser.add_argument("--quick", action="store_true", help="PD + gravity cases only")
+    parser.add_argument("--quick", action="store_true", help="PD + gravity cases only, no batch table")
     args = parser.parse_args(argv)
     try:
         import mujoco  # noqa: F401
@@ -355,6 +364,11 @@ def main(argv=None) -> list[dict]:
     for r in rows:
         parts = sorted(r["split"].items(), key=lambda kv: -kv[1][1])
         print(f"  {r['name']:16s} " + ", ".join(f"{k} {c} x -> {1e3 * s:.2f} ms" for k, (c, s) in parts[:6]))
+    if not args.quick:  # batched rollouts: 64 in lockstep against 64 sequential runs
+        print()
+        sys.path.insert(0, str(Path(__file__).parent))
+        import bench_batch
+        bench_batch.main(["--rounds", str(max(2, args.rounds // 2))])
     return rows
 
 

@@ -1,9 +1,10 @@
-"""Arms, moves and initial states shared by the chapter 3 and 4 Lyapunov checks."""
+"""Arms, moves and initial states shared by the chapter 3 and 4 Lyapunov checks; a law that blows up."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from flexarm.control import PDGravity
 from flexarm.flexjoint import thesis
 from flexarm.scenarios.baselines import flexible_panda
 from flexarm.trajectories import SpeedPattern, rest_to_rest
@@ -25,3 +26,22 @@ def link_motor_case(name: str, one_link_offset=(0.05, 0.08)):
     plant, q0 = flexible_panda()
     gains = {"kd1": 30.0 * np.diag(plant.arm.M(q0)), "kd2": 20.0}
     return plant, rest_to_rest(q0, q0 + 0.3, 1.0, order=9), plant.state(q0 + 0.02), 0.1, gains
+
+
+class BlowsAt:
+    """PD + gravity that returns NaN from sample ``at`` on (sample index ``at``, counting from 0); it logs
+    nothing (no ``internals``), so simulate takes its direct loop for it."""
+
+    measures = frozenset({"q2", "v2"})
+
+    def __init__(self, plant, at, kp=100.0, kv=2.0):
+        self.law, self.at, self.k = PDGravity(plant, kp=kp, kv=kv), at, 0
+
+    def reset(self, t, y, r):
+        self.k = 0
+        self.law.reset(t, y, r)
+
+    def __call__(self, t, y, r):
+        u = self.law(t, y, r)
+        self.k += 1
+        return u * np.nan if self.k > self.at else u

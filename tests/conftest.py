@@ -12,6 +12,7 @@ import pytest
 
 import flexarm as fa
 from flexarm.flexjoint import thesis
+from flexarm.sim import _native
 from flexarm.trajectories import cartesian_square
 
 
@@ -36,3 +37,12 @@ def scara():
 def square():
     """The literal 5.7 square (one lap)."""
     return cartesian_square(profile="literal")
+
+
+@pytest.fixture(scope="module")
+def lib():
+    """The compiled plant step's library (the test is skipped where it cannot be built or is disabled)."""
+    lib = _native.library() if _native.enabled() else None
+    if lib is None:
+        pytest.skip("native plant step unavailable (no compiler/headers, or FLEXARM_NATIVE=0)")
+    return lib

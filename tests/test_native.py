@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _cases import BlowsAt
 from flexarm.control import PDGravity
 from flexarm.errors import DivergenceError
 from flexarm.flexjoint import thesis
@@ -18,14 +19,6 @@ from flexarm.scenarios.baselines import flexible_panda
 from flexarm.sim import ClosedLoop, Sensors, TorqueDisturbance, _native, simulate
 from flexarm.sim.loop import rk4
 from flexarm.trajectories import cartesian_square, rest_to_rest
-
-
-@pytest.fixture(scope="module")
-def lib():
-    lib = _native.library() if _native.enabled() else None
-    if lib is None:
-        pytest.skip("native plant step unavailable (no compiler/headers, or FLEXARM_NATIVE=0)")
-    return lib
 
 
 @pytest.fixture(scope="module")
@@ -122,22 +115,8 @@ def test_loop_uses_the_native_step_only_in_the_plain_case(lib, plants, monkeypat
     assert ClosedLoop(plant, law, ref, sample_time=1e-3, sensors=Sensors()).native is None
 
 
-class _Blows:
-    """PD + gravity that returns NaN from sample ``at`` on."""
-
-    measures = frozenset({"q2", "v2"})
-
-    def __init__(self, plant, at):
-        self.law, self.at, self.k = PDGravity(plant, kp=100.0, kv=2.0), at, 0
-
-    def reset(self, t, y, r):
-        self.k = 0
-        self.law.reset(t, y, r)
-
-    def __call__(self, t, y, r):
-        u = self.law(t, y, r)
-        self.k += 1
-        return u * np.nan if self.k > self.at else u
+class _Blows(BlowsAt):
+    """BlowsAt with (empty) internals: simulate takes its general loop for it."""
 
     def internals(self):
         return {}
@@ -176,12 +155,6 @@ def test_falls_back_to_python_with_one_warning(plants, monkeypatch, tmp_path):
     assert not list(tmp_path.rglob("*.so"))  # nothing half-built left behind
 
 
-class _BlowsSilent(_Blows):
-    """The same law without ``internals``: the runner takes its direct hot loop for it."""
-
-    internals = None
-
-
 def test_direct_loop_equals_the_general_loop(lib, plants, monkeypatch):
     """The direct hot loop (ideal sensors, no observer, silent law, compiled step) and the general loop
     produce the same runs bit for bit, and the same divergence report."""
@@ -215,7 +188,7 @@ def test_direct_loop_equals_the_general_loop(lib, plants, monkeypatch):
     for fn in (direct, general_only):
         monkeypatch.setattr(runner, "_direct_loop", fn)
         with pytest.raises(DivergenceError) as err:
-            simulate(plant, _BlowsSilent(plant, 20), ref, duration=0.1, sample_time=1e-3)
+            simulate(plant, BlowsAt(plant, 20), ref, duration=0.1, sample_time=1e-3)
         out.append(err.value.result)
     assert out[0].meta["divergence"] == out[1].meta["divergence"]
     assert out[0].meta["divergence"]["signal"] == "u" and len(out[0].t) == 21

@@ -13,6 +13,9 @@ place atomically, so concurrent processes compile once and never load a half-wri
 plain C ABI loaded with ctypes (no pybind11, no Python headers). When a compiler or headers are
 missing, or the build fails, flexarm warns once and uses the Python path. ``FLEXARM_NATIVE=0``
 disables the compiled step.
+
+``fj_advance_batch`` steps several bound runs at once for :func:`flexarm.sim.simulate_batch`, over
+OpenMP threads when the compiler has OpenMP (else on one; ``OMP_WAIT_POLICY`` defaults to PASSIVE).
 """
 
 from __future__ import annotations
@@ -34,12 +37,14 @@ from pathlib import Path
 import numpy as np
 
 SOURCE = Path(__file__).with_name("_plant.cpp")
-ABI_VERSION = 2
+ABI_VERSION = 3
 DEFINES = ["-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
            "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12",
            "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION"]
 # No FMA contraction and no -march: the compiled step must round exactly like numpy.
 FLAGS = ["-O3", "-DNDEBUG", "-shared", "-fPIC", "-std=c++17", "-ffp-contract=off", "-w"]
+#: for the batched step (several rollouts over threads); dropped when the compiler lacks it
+OPENMP = ["-fopenmp"]
 
 _lib = None          # the loaded CDLL, False once it is known to be unavailable
 _why: str | None = None
@@ -67,12 +72,12 @@ def _cache_dir() -> Path:
 def _key(prefix: Path) -> str:
     import pinocchio as pin
     h = hashlib.sha256(SOURCE.read_bytes())
-    h.update(" ".join(FLAGS + DEFINES).encode())
+    h.update(" ".join(FLAGS + OPENMP + DEFINES).encode())
     h.update(f"{pin.__version__}|{prefix}|{platform.machine()}|{sys.platform}|{ABI_VERSION}".encode())
     return h.hexdigest()[:16]
 
 
-def _command(prefix: Path, out: Path) -> list[str]:
+def _command(prefix: Path, out: Path, openmp: bool = True) -> list[str]:
     cxx = os.environ.get("CXX") or shutil.which("c++") or shutil.which("g++") or shutil.which("clang++")
     if cxx is None:
         raise RuntimeError("no C++ compiler found (set CXX or install g++)")
@@ -80,8 +85,8 @@ def _command(prefix: Path, out: Path) -> list[str]:
     for need in (inc / "pinocchio" / "multibody.hpp", inc / "eigen3" / "Eigen" / "Core"):
         if not need.exists():
             raise RuntimeError(f"missing header {need} (the Eigen headers come from `pip install cmeel-eigen`)")
-    return [cxx, *FLAGS, *DEFINES, f"-I{inc}", f"-I{inc / 'eigen3'}", str(SOURCE), "-o", str(out),
-            f"-L{lib}", "-lpinocchio_default", "-lboost_serialization", f"-Wl,-rpath,{lib}"]
+    return [cxx, *FLAGS, *(OPENMP if openmp else []), *DEFINES, f"-I{inc}", f"-I{inc / 'eigen3'}", str(SOURCE),
+            "-o", str(out), f"-L{lib}", "-lpinocchio_default", "-lboost_serialization", f"-Wl,-rpath,{lib}"]
 
 
 def build(verbose: bool = True) -> Path:
@@ -104,6 +109,8 @@ def build(verbose: bool = True) -> Path:
                 print("flexarm: compiling the native plant step once (about 1-2 min) into "
                       f"{target_dir}", file=sys.stderr, flush=True)
             proc = subprocess.run(cmd, capture_output=True, text=True)
+            if proc.returncode != 0:  # a compiler without OpenMP: the batched step then runs on one thread
+                proc = subprocess.run(_command(prefix, Path(tmp), openmp=False), capture_output=True, text=True)
             if proc.returncode != 0:
                 raise RuntimeError(f"compiling {SOURCE.name} failed:\n{proc.stderr[-2000:]}")
             os.replace(tmp, target)  # atomic: readers see no library or a whole one
@@ -132,6 +139,9 @@ def _declare(lib) -> None:
     lib.fj_first_bad.restype = i
     lib.fj_frame_positions.argtypes = [vp, vp, i, i, vp]
     lib.fj_frame_positions.restype = None
+    lib.fj_advance_batch.argtypes = [vp, i, ctypes.c_long, vp, i]
+    lib.fj_advance_batch.restype = None
+    lib.fj_openmp.restype = i
 
 
 def library():
@@ -139,7 +149,11 @@ def library():
     global _lib, _why, _warned
     if _lib is None:
         try:
-            lib = ctypes.CDLL(str(build()))
+            path = build()
+            # OpenMP threads of the batched step sleep when idle instead of spinning (on a small machine a
+            # spinning thread steals the core the Python law runs on); the user's setting wins
+            os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+            lib = ctypes.CDLL(str(path))
             _declare(lib)
             if lib.fj_abi_version() != ABI_VERSION:
                 raise RuntimeError("stale native library (ABI version mismatch)")

@@ -73,7 +73,7 @@ int first_bad(const double* z, int len, double bound) {
 
 extern "C" {
 
-int fj_abi_version() { return 2; }
+int fj_abi_version() { return 3; }
 
 void* fj_create(const char* model_str, std::size_t len, int n, const double* Ks, const double* D,
                 const double* Dm, const double* Jm) {
@@ -127,6 +127,24 @@ int fj_advance(void* h, long k) {
   double* next = p->X + (k + 1) * N;
   p->rk4(p->X + k * N, u, p->h, p->m, next);
   return first_bad(next, N, p->bound);
+}
+
+// Sample k of several bound runs at once (independent plants, each with its own Model/Data):
+// codes[b] = fj_advance(handles[b], k). With threads > 1 the runs are spread over OpenMP threads
+// (when compiled with OpenMP); each run's arithmetic is the same as alone.
+void fj_advance_batch(void** handles, int count, long k, int* codes, int threads) {
+#ifdef _OPENMP
+#pragma omp parallel for num_threads(threads) schedule(static) if (threads > 1)
+#endif
+  for (int b = 0; b < count; ++b) codes[b] = fj_advance(handles[b], k);
+}
+
+int fj_openmp() {
+#ifdef _OPENMP
+  return 1;
+#else
+  return 0;
+#endif
 }
 
 int fj_first_bad(const double* z, int len, double bound) { return first_bad(z, len, bound); }

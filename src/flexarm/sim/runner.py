@@ -64,6 +64,32 @@ def simulate(plant, controller, reference, *, duration: float | None = None, sam
     """
     if on_divergence not in ("raise", "return"):
         raise ConfigError(f"on_divergence must be 'raise' or 'return', got {on_divergence!r}")
+    T, t, R, ee_ref, modes_q = _sample_grid(reference, duration, sample_time)
+    loop = ClosedLoop(plant, controller, reference, sample_time=T, sensors=sensors or Sensors(),
+                      disturbances=disturbances, observer=observer, substeps=substeps, method=method,
+                      torque_limit=torque_limit, mode_configurations=modes_q)
+    X, U, Y, internals = _buffers(plant, R, x0, len(t))
+    bar = _progress(len(t)) if progress else None
+    wall = time.perf_counter()
+    logs = _logs(controller, observer)
+    ref_rows = _rows(t, R, ee_ref)
+    if (loop.native is not None and loop.chain.ideal and observer is None and not logs and bar is None
+            and loop.limit is None and set(loop._ctl_keys) == loop.needed and "a2" not in loop.needed):
+        k_done, status, failure = _direct_loop(loop, X, U, ref_rows, runaway)
+    else:
+        k_done, status, failure = _general_loop(loop, X, U, Y, ref_rows, internals, bar, logs, runaway)
+    if bar is not None:
+        bar.close()
+    result, message = _finish(loop, t, X, U, R, Y, internals, ee_ref, k_done, status, failure, wall)
+    if failure is not None:
+        if on_divergence == "raise":
+            raise DivergenceError(message, time=result.meta["divergence"]["time"], joint=failure[2], result=result)
+        result.meta["divergence"]["message"] = message
+    return result
+
+
+def _sample_grid(reference, duration, sample_time):
+    """(T, t (N,), reference table, desired end point or None, q1d at the fastest-mode instants), checked."""
     T_ref = float(reference.duration)
     duration = T_ref if duration is None else duration
     if not (isinstance(duration, (int, float)) and np.isfinite(duration) and duration > 0):
@@ -75,56 +101,56 @@ def simulate(plant, controller, reference, *, duration: float | None = None, sam
     t = np.arange(N) * T
     # the sample grid and the points where the fastest mode is sized, tabulated in one go
     R, ee_ref, modes_q = _tabulate_reference(reference, t, mode_times(reference))
-    loop = ClosedLoop(plant, controller, reference, sample_time=T, sensors=sensors or Sensors(),
-                      disturbances=disturbances, observer=observer, substeps=substeps, method=method,
-                      torque_limit=torque_limit, mode_configurations=modes_q)
+    return T, t, R, ee_ref, modes_q
+
+
+def _buffers(plant, R, x0, N: int):
+    """X (N, 4n) with X[0] = x0 (default: on the reference, at the static spring equilibrium), U (N, n), the
+    sensor outputs Y and the log recorder."""
     n = plant.n
     q0, dq0 = R["q"][0], R["dq"][0]
     x = plant.state(q0, dq0, None, dq0) if x0 is None else np.array(x0, dtype=float)
     if x.shape != (4 * n,) or not np.all(np.isfinite(x)):
         raise ConfigError(f"x0 must be a finite state of shape ({4 * n},), got shape {x.shape}")
-
     X, U = np.empty((N, 4 * n)), np.empty((N, n))
     X[0] = x
-    Y = {s: np.empty((N, n)) for s in sorted(SIGNALS)}
-    internals = _Recorder(N)
-    bar = _progress(N) if progress else None
-    wall = time.perf_counter()
+    return X, U, {s: np.empty((N, n)) for s in sorted(SIGNALS)}, _Recorder(N)
+
+
+def _logs(controller, observer) -> bool:
+    """Whether the loop asks for internals every sample (a law with Law's default ``internals`` logs nothing)."""
     from flexarm.control._common import Law
 
-    # a law that logs nothing (Law's default internals) is not asked every sample
     silent = getattr(type(controller), "internals", None) is Law.internals
-    logs = (hasattr(controller, "internals") and not silent) or observer is not None
-    # rows (t, q1d, q̇1d, q̈1d, q1d⁽³⁾, q1d⁽⁴⁾, x_d) of the tabulated reference, one ReferenceSample each
-    ref_rows = zip(t.tolist(), *(R[key] for key in REF_KEYS), repeat(None) if ee_ref is None else ee_ref,
-                   strict=False)  # repeat(None) is endless
-    ideal = loop.chain.ideal
-    if (loop.native is not None and ideal and observer is None and not logs and bar is None and loop.limit is None
-            and set(loop._ctl_keys) == loop.needed and "a2" not in loop.needed):
-        k_done, status, failure = _direct_loop(loop, X, U, ref_rows, runaway)
-    else:
-        k_done, status, failure = _general_loop(loop, X, U, Y, ref_rows, internals, bar, logs, runaway)
-    if bar is not None:
-        bar.close()
-    if ideal and k_done:
-        _ideal_signals(X[:k_done], Y, n, T)
+    return (hasattr(controller, "internals") and not silent) or observer is not None
+
+
+def _rows(t, R, ee_ref):
+    """Rows (t, q1d, q̇1d, q̈1d, q1d⁽³⁾, q1d⁽⁴⁾, x_d) of the tabulated reference, one ReferenceSample each."""
+    return zip(t.tolist(), *(R[key] for key in REF_KEYS), repeat(None) if ee_ref is None else ee_ref,
+               strict=False)  # repeat(None) is endless
+
+
+def _finish(loop, t, X, U, R, Y, internals, ee_ref, k_done, status, failure, wall):
+    """The Result of the first k_done samples (divergence described in meta) and the divergence message;
+    hands the compiled twin back."""
+    plant, controller = loop.plant, loop.controller
+    if loop.chain.ideal and k_done:
+        _ideal_signals(X[:k_done], Y, plant.n, loop.T)
     wall = time.perf_counter() - wall
     result = _result(plant, controller, loop, t[:k_done], X[:k_done], U[:k_done],
                      {key: v[:k_done] for key, v in R.items()}, {s: v[:k_done] for s, v in Y.items()},
-                     internals.arrays(k_done),
-                     None if ee_ref is None else ee_ref[:k_done], status, wall)
+                     internals.arrays(k_done), None if ee_ref is None else ee_ref[:k_done], status, wall)
     release(loop.native)  # the compiled twin goes back to the pool for the next run on this plant
-    if failure is not None:
-        t_fail, part, joint, why = failure
-        jname = plant.arm.joint_names[joint]
-        result.meta["divergence"] = {"time": float(t_fail), "joint": jname, "signal": part, "reason": why}
-        msg = (f"simulation diverged at t = {t_fail:.4f} s: {why} ({part} of joint {jname!r}); "
-               f"the last finite state at t = {result.t[-1]:.4f} s is kept in the partial result "
-               f"({len(result.t)} samples)")
-        if on_divergence == "raise":
-            raise DivergenceError(msg, time=float(t_fail), joint=joint, result=result)
-        result.meta["divergence"]["message"] = msg
-    return result
+    if failure is None:
+        return result, None
+    t_fail, part, joint, why = failure
+    jname = plant.arm.joint_names[joint]
+    result.meta["divergence"] = {"time": float(t_fail), "joint": jname, "signal": part, "reason": why}
+    msg = (f"simulation diverged at t = {t_fail:.4f} s: {why} ({part} of joint {jname!r}); "
+           f"the last finite state at t = {result.t[-1]:.4f} s is kept in the partial result "
+           f"({len(result.t)} samples)")
+    return result, msg
 
 
 def _signal_rows(X: np.ndarray, n: int, signals) -> list[tuple[str, list]]:
@@ -143,28 +169,42 @@ def _direct_loop(loop, X, U, ref_rows, runaway) -> tuple[int, str, tuple | None]
     controller, ctl_name = loop.controller, loop.ctl_name
     advance = loop.native.bind(X, U, loop.T / loop.substeps, loop.substeps, runaway)
     cols = _signal_rows(X, n, loop.needed)
-    new_sample, new, asarray, shape_u = tuple.__new__, object.__new__, np.asarray, (n,)
+    new_sample, shape_u = tuple.__new__, (n,)
     k = -1
     try:
         for k, row in enumerate(ref_rows):
             r = new_sample(ReferenceSample, row)  # = ReferenceSample(*row), without the keyword-parsing __new__
-            y = {sig: col[k] for sig, col in cols}
-            meas = new(Measurement)  # as loop.measurement builds it
-            meas.__dict__ = {"t": row[0], "values": y, "source": ctl_name, **y}
-            if k == 0:
-                controller.reset(row[0], meas, r)
-            u = asarray(controller(row[0], meas, r), dtype=float)
-            if u.shape != shape_u:
-                raise ConfigError(f"{ctl_name} returned u of shape {u.shape}, expected ({n},)")
-            U[k] = u
+            U[k] = call_law(controller, ctl_name, k, row[0], {sig: col[k] for sig, col in cols}, r, shape_u)
             code = advance(k)
             if code != -1:
-                if code >= 4 * n:
-                    return k + 1, "diverged", (row[0], "u", code - 4 * n, _BAD_TORQUE.format(ctl_name))
-                return k + 1, "diverged", ((k + 1) * loop.T, *_which(code, n), _RUNAWAY)
+                return k + 1, "diverged", native_failure(code, k, loop.T, n, ctl_name)
     except KeyboardInterrupt:  # Ctrl-C: keep what finished (samples before the one interrupted)
         return max(k, 0), "interrupted", None
     return N, "ok", None
+
+
+def call_law(controller, name: str, k: int, t: float, y: dict, r: ReferenceSample, shape_u: tuple) -> np.ndarray:
+    """u = controller(t, Measurement of ``y``, r) at sample k (reset first at k = 0), checked for shape.
+    The Measurement is built as :func:`flexarm.sim.loop.measurement` builds it (the signals as attributes)."""
+    meas = _new(Measurement)
+    meas.__dict__ = {"t": t, "values": y, "source": name, **y}
+    if k == 0:
+        controller.reset(t, meas, r)
+    u = np.asarray(controller(t, meas, r), dtype=float)
+    if u.shape != shape_u:
+        raise ConfigError(f"{name} returned u of shape {u.shape}, expected {shape_u}")
+    return u
+
+
+def native_failure(code: int, k: int, T: float, n: int, name: str) -> tuple:
+    """(time, signal, joint, reason) of a compiled step's report at sample k: code >= 4n is a bad torque
+    U[k][code - 4n], code in [0, 4n) the first bad entry of X[k + 1] (see ``fj_advance``)."""
+    if code >= 4 * n:
+        return k * T, "u", code - 4 * n, _BAD_TORQUE.format(name)
+    return (k + 1) * T, *_which(code, n), _RUNAWAY
+
+
+_new = object.__new__
 
 
 def _general_loop(loop, X, U, Y, ref_rows, internals: _Recorder, bar, logs, runaway) -> tuple[int, str, tuple | None]:
@@ -203,9 +243,9 @@ def _general_loop(loop, X, U, Y, ref_rows, internals: _Recorder, bar, logs, runa
             k_done = k + 1
             if native is not None:  # checks U[k], steps into X[k + 1] (if any) and checks it, in C++
                 code = advance(k)
-                if code >= 4 * n:
-                    return k_done, "diverged", (row[0], "u", code - 4 * n, _BAD_TORQUE.format(loop.ctl_name))
-                bad = None if code < 0 else code
+                if code != -1:
+                    return k_done, "diverged", native_failure(code, k, T, n, loop.ctl_name)
+                bad = None
             else:
                 bad = _divergence(u, 1e300)
                 if bad is not None:

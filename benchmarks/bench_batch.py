@@ -1,0 +1,122 @@
+"""64 rollouts in lockstep (``simulate_batch``) against 64 sequential ``simulate`` runs.
+
+Run: ``python benchmarks/bench_batch.py [--rollouts B] [--rounds R]`` (also part of ``bench_perf.py``).
+
+Cases: PD + gravity compensation at 1 kHz, RK4 1 ms, on scara2 (Cartesian square of 5.7) and on the
+flexible panda (septic joint move), B plants with joint stiffness and rotor inertia spread over
+±20 % (each rollout its own compiled plant). Columns: rollouts × simulated s per wall s of the B
+sequential runs, of the batch on one thread and on two OpenMP threads (OMP_WAIT_POLICY=PASSIVE,
+flexarm's default, and ACTIVE, measured in a child process since libgomp reads it once at load), the
+speed-ups, and the largest state difference between the batch and the sequential runs (0: same bits).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from flexarm.control import PDGravity
+from flexarm.flexjoint import thesis
+from flexarm.scenarios.baselines import flexible_panda
+from flexarm.sim import simulate, simulate_batch
+from flexarm.trajectories import cartesian_square, rest_to_rest
+
+T = 0.001
+
+
+def cases():
+    scara = thesis.scara2()
+    G = scara.gear_ratio
+    yield "scara2 PD+g", scara, lambda p: PDGravity(p, kp=100.0 * G, kv=2.0 * G), cartesian_square(profile="literal")
+    panda, q0 = flexible_panda()
+    move = rest_to_rest(q0, q0 + np.array([0.5, 0.3, -0.4, 0.4, 0.5, -0.3, 0.6]), 1.5, order=7)
+    yield "panda PD+g", panda, lambda p: PDGravity(p, kp=400.0, kv=60.0), move
+
+
+def rollout_plants(plant, count: int, seed: int = 0):
+    rng = np.random.default_rng(seed)
+    return [plant.replace(stiffness=plant.stiffness * rng.uniform(0.8, 1.2, plant.n),
+                          rotor_inertia=plant.rotor_inertia * rng.uniform(0.8, 1.2, plant.n)) for _ in range(count)]
+
+
+def best(fn, rounds: int):
+    walls, out = [], None
+    for _ in range(rounds):
+        start = time.perf_counter()
+        out = fn()
+        walls.append(time.perf_counter() - start)
+    return min(walls), out
+
+
+def measure(rollouts: int, rounds: int, threads_only: int | None = None) -> list[dict]:
+    return [measure_case(*case, rollouts, rounds, threads_only) for case in cases()]
+
+
+def measure_case(name, plant, make, ref, rollouts: int, rounds: int, threads_only: int | None) -> dict:
+    plants = rollout_plants(plant, rollouts)
+    simulate(plants[0], make(plants[0]), ref, sample_time=T, duration=0.01)  # compiled step loaded
+    row = {"name": name, "rollouts": rollouts, "sim_t": float(ref.duration)}
+
+    def sequential():
+        return [simulate(p, make(p), ref, sample_time=T) for p in plants]
+
+    def batch(threads):
+        return simulate_batch(plants, [make(p) for p in plants], ref, sample_time=T, threads=threads)
+
+    if threads_only is None:
+        row["seq"], seq = best(sequential, rounds)
+    for threads in ((1, 2) if threads_only is None else (threads_only,)):
+        row[f"batch{threads}"], res = best(lambda th=threads: batch(th), rounds)
+        if threads_only is None:
+            row[f"dx{threads}"] = max(float(np.abs(a.x - b.x).max()) for a, b in zip(res, seq, strict=True))
+    return row
+
+
+def column(work: float, seq: float, wall: float | None, width: int) -> str:
+    return f"{work / wall:7.1f} ({seq / wall:4.2f}x)".rjust(width) if wall else " " * width
+
+
+def active_wait(rollouts: int, rounds: int) -> list[dict] | None:
+    """The two-thread batch with OMP_WAIT_POLICY=ACTIVE, in a child process."""
+    env = {**os.environ, "OMP_WAIT_POLICY": "ACTIVE"}
+    cmd = [sys.executable, __file__, "--rollouts", str(rollouts), "--rounds", str(rounds), "--child-threads", "2"]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    if proc.returncode != 0:
+        print(f"(ACTIVE run failed: {proc.stderr[-300:]})")
+        return None
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main(argv=None) -> list[dict]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rollouts", type=int, default=64)
+    parser.add_argument("--rounds", type=int, default=3, help="timed runs per column (best is kept)")
+    parser.add_argument("--child-threads", type=int, default=None, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.child_threads is not None:
+        print(json.dumps(measure(args.rollouts, args.rounds, args.child_threads)))
+        return []
+    rows = measure(args.rollouts, args.rounds)
+    active = active_wait(args.rollouts, args.rounds) or [{} for _ in rows]
+    print(f"{args.rollouts} rollouts, best of {args.rounds}: rollouts x simulated s per wall s (speed-up over "
+          f"sequential)\n")
+    head = (f"{'case':14s} {'sequential':>10s} {'batch 1 thread':>16s} {'batch 2 threads':>16s} "
+            f"{'2 threads ACTIVE':>17s} {'|Δx| batch-seq':>14s}")
+    print(head)
+    print("-" * len(head))
+    for r, a in zip(rows, active, strict=True):
+        work, seq = r["rollouts"] * r["sim_t"], r["seq"]
+        print(f"{r['name']:14s} {work / seq:10.1f} {column(work, seq, r['batch1'], 16)} "
+              f"{column(work, seq, r['batch2'], 16)} {column(work, seq, a.get('batch2'), 17)} "
+              f"{max(r['dx1'], r['dx2']):14.1e}")
+    return rows
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,145 @@
+"""``simulate_batch``: many independent rollouts of one reference, run in lockstep.
+
+A Monte Carlo study or a gain sweep runs the same reference on many plants (or with many gain sets).
+Run one after the other, every rollout pays the whole per-sample overhead of the loop on its own;
+run in lockstep, the B rollouts share one ReferenceSample per sample, and after the B laws have been
+called in turn one C call (``fj_advance_batch``) steps all B compiled plants, spread over ``threads``
+OpenMP threads. Each rollout's arithmetic is exactly that of ``simulate`` (tested bit for bit).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import time
+
+import numpy as np
+
+from flexarm.errors import ConfigError
+from flexarm.signals import ReferenceSample
+from flexarm.sim import runner
+from flexarm.sim._native import library, release
+from flexarm.sim.loop import ClosedLoop
+from flexarm.sim.sensors import Sensors
+
+
+def simulate_batch(plants, controllers, reference, *, duration: float | None = None, sample_time: float = 0.002,
+                   x0=None, runaway: float = 1e6, threads: int = 1) -> list:
+    """Run rollout b = (``plants[b]``, ``controllers[b]``) against ``reference`` for b = 0..B-1, in lockstep.
+
+    Each rollout gives the same Result as ``simulate(plants[b], controllers[b], reference,
+    duration=duration, sample_time=sample_time, x0=x0[b], runaway=runaway, on_divergence="return")``
+    with ideal sensors and no observer, bit for bit. A rollout that diverges stops there (partial
+    Result, ``meta["status"] == "diverged"``, ``meta["divergence"]`` as ``simulate`` writes it) and the
+    others go on. ``meta["wall_time"]`` of every Result is the wall time of the whole batch.
+
+    Parameters
+    ----------
+    plants : FlexibleJointArm or sequence of B of them
+        One plant for every rollout, or one per rollout (plain models: no payload, no disturbances,
+        no continuous joints, which the compiled step covers).
+    controllers : sequence of B laws
+        Distinct objects (a law keeps state between samples), each declaring ``measures``.
+    reference : Reference
+        Shared by all rollouts; its tabulated arrays are handed to the laws read-only.
+    duration, sample_time, runaway
+        As for :func:`flexarm.sim.simulate` [s, s, -].
+    x0 : (B, 4n), optional
+        Initial plant states (default: each plant on the reference at its static equilibrium).
+    threads : int
+        OpenMP threads for the plant steps (1: none). On two cores the laws run in Python on one, so a
+        second thread pays off only when the plant step dominates (benchmarks/bench_perf.py measures it).
+
+    Without the compiled step (``FLEXARM_NATIVE=0``, no compiler) the rollouts run one after the other
+    through ``simulate``: same Results.
+    """
+    controllers = list(controllers)
+    B = len(controllers)
+    if B == 0:
+        raise ConfigError("controllers is empty: give one law per rollout")
+    plants = [plants] * B if not isinstance(plants, (list, tuple)) else list(plants)
+    if len(plants) != B:
+        raise ConfigError(f"{len(plants)} plants for {B} controllers: give one plant, or one per rollout")
+    if len({id(c) for c in controllers}) != B:
+        raise ConfigError("controllers must be distinct objects (a law keeps state between samples)")
+    if int(threads) != threads or threads < 1:
+        raise ConfigError(f"threads must be a positive integer, got {threads!r}")
+    x0s = [None] * B if x0 is None else list(np.asarray(x0, dtype=float))
+    if len(x0s) != B:
+        raise ConfigError(f"x0 has {len(x0s)} rows for {B} rollouts")
+    T, t, R, ee_ref, modes_q = runner._sample_grid(reference, duration, sample_time)
+    for table in (*R.values(), ee_ref):
+        if table is not None:
+            table.flags.writeable = False  # one reference for all: no law may alter another's
+    loops = [ClosedLoop(p, c, reference, sample_time=T, sensors=Sensors(), mode_configurations=modes_q)
+             for p, c in zip(plants, controllers, strict=True)]
+    lib = library() if all(loop.native is not None for loop in loops) else None
+    if lib is None:
+        for loop in loops:
+            release(loop.native)
+        return [runner.simulate(p, c, reference, duration=duration, sample_time=T, x0=x, runaway=runaway,
+                                on_divergence="return")
+                for p, c, x in zip(plants, controllers, x0s, strict=True)]
+    buffers = [runner._buffers(loop.plant, R, x, len(t)) for loop, x in zip(loops, x0s, strict=True)]
+    wall = time.perf_counter()
+    done, status, failure = _lockstep(lib, loops, buffers, runner._rows(t, R, ee_ref), runaway, int(threads))
+    R = {key: np.array(v) for key, v in R.items()}  # writable copies for the Results
+    ee_ref = None if ee_ref is None else np.array(ee_ref)
+    results = []
+    for b, (loop, (X, U, Y, internals)) in enumerate(zip(loops, buffers, strict=True)):
+        result, message = runner._finish(loop, t, X, U, R, Y, internals, ee_ref, done[b], status[b], failure[b],
+                                         wall)
+        if message is not None:
+            result.meta["divergence"]["message"] = message
+        results.append(result)
+    wall = time.perf_counter() - wall
+    for result in results:
+        result.meta["wall_time"] = wall
+    return results
+
+
+def _lockstep(lib, loops, buffers, ref_rows, runaway: float, threads: int):
+    """The batched loop; returns per rollout (samples done, status, failure) as :func:`runner._direct_loop`."""
+    B, N = len(loops), len(buffers[0][1])
+    n = [loop.plant.n for loop in loops]
+    for loop, (X, U, _, _) in zip(loops, buffers, strict=True):
+        loop.native.bind(X, U, loop.T / loop.substeps, loop.substeps, runaway)
+    laws = [(b, loop.controller, loop.ctl_name, runner._signal_rows(buffers[b][0], n[b], loop.needed),
+             "a2" in loop.needed, runner._logs(loop.controller, None), buffers[b]) for b, loop in enumerate(loops)]
+    done, status, failure = [N] * B, ["ok"] * B, [None] * B
+    active = laws
+    handles = (ctypes.c_void_p * B)(*(loop.native.handle for loop in loops))
+    codes = np.full(B, -1, dtype=np.intc)
+    new_sample, T = tuple.__new__, loops[0].T
+    k = -1
+    try:
+        for k, row in enumerate(ref_rows):
+            r = new_sample(ReferenceSample, row)
+            for b, law, name, cols, need_a2, logs, (X, U, _, internals) in active:
+                y = {sig: col[k] for sig, col in cols}
+                if need_a2:
+                    s4 = slice(3 * n[b], 4 * n[b])
+                    y["a2"] = np.zeros(n[b]) if k == 0 else (X[k, s4] - X[k - 1, s4]) / T  # (5.7)
+                U[k] = runner.call_law(law, name, k, row[0], y, r, (n[b],))
+                if logs:
+                    items = law.internals()
+                    if items:
+                        internals.record(k, items.items())
+            lib.fj_advance_batch(handles, len(active), k, codes.ctypes.data, threads)
+            if np.any(codes[:len(active)] != -1):
+                keep = []
+                for i, entry in enumerate(active):
+                    b, name = entry[0], entry[2]
+                    if codes[i] == -1:
+                        keep.append(entry)
+                        continue
+                    done[b], status[b] = k + 1, "diverged"
+                    failure[b] = runner.native_failure(int(codes[i]), k, T, n[b], name)
+                active = keep
+                handles = (ctypes.c_void_p * max(len(active), 1))(*(loops[e[0]].native.handle for e in active))
+                codes[:] = -1
+                if not active:
+                    break
+    except KeyboardInterrupt:  # Ctrl-C: keep the samples every running rollout finished
+        for entry in active:
+            done[entry[0]], status[entry[0]] = max(k, 0), "interrupted"
+    return done, status, failure

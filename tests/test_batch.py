@@ -1,0 +1,122 @@
+"""simulate_batch: B rollouts in lockstep give exactly the B runs of ``simulate``.
+
+Bit-for-bit equality with the sequential runs (different plants, a law that logs internals, a law that
+reads the computed motor acceleration), a diverging rollout that stops alone with the report simulate
+would give, threads = 2 equal to threads = 1, the fallback without the compiled step, bad inputs.
+No timings here (benchmarks/bench_perf.py --batch measures 64 rollouts against 64 sequential runs).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from _cases import BlowsAt
+from flexarm.control import PDGravity
+from flexarm.errors import ConfigError
+from flexarm.flexjoint import thesis
+from flexarm.scenarios.baselines import flexible_panda
+from flexarm.sim import simulate, simulate_batch
+from flexarm.trajectories import cartesian_square, rest_to_rest
+
+
+class Logged(PDGravity):
+    """PD + gravity that logs its torque and reads q̈2c (so the batch has to form a2 like simulate)."""
+
+    measures = frozenset({"q2", "v2", "a2"})
+
+    def __call__(self, t, y, ref):
+        self.last = super().__call__(t, y, ref) + 1e-3 * y.a2
+        return self.last
+
+    def internals(self):
+        return {"u_law": self.last}
+
+
+def _scara_rollouts():
+    scara = thesis.scara2()
+    G = scara.gear_ratio
+    plants = [scara.replace(stiffness=scara.stiffness * f, rotor_inertia=scara.rotor_inertia * g)
+              for f, g in ((1.0, 1.0), (0.6, 1.2), (1.5, 0.8), (0.9, 1.0), (1.2, 1.1))]
+    makers = [lambda p: PDGravity(p, kp=100.0 * G, kv=2.0 * G)] * 3 + [lambda p: Logged(p, kp=80.0 * G, kv=2.0 * G),
+                                                                       lambda p: BlowsAt(p, 150, kp=2000.0, kv=50.0)]
+    return plants, makers, cartesian_square(profile="literal")
+
+
+def _same(a, b):
+    assert a.status == b.status and a.meta["substeps"] == b.meta["substeps"]
+    assert a.meta.get("divergence") == b.meta.get("divergence")
+    for key in ("t", "x", "u", "ee", "ee_ref"):
+        np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
+    for group in ("y", "internals", "ref"):
+        ga, gb = getattr(a, group), getattr(b, group)
+        assert sorted(ga) == sorted(gb)
+        for name in ga:
+            np.testing.assert_array_equal(ga[name], gb[name])
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_batch_equals_the_sequential_runs(lib, threads):
+    plants, makers, ref = _scara_rollouts()
+    laws = [mk(p) for p, mk in zip(plants, makers, strict=True)]
+    batch = simulate_batch(plants, laws, ref, duration=0.5, sample_time=1e-3, threads=threads)
+    for p, mk, got in zip(plants, makers, batch, strict=True):
+        _same(got, simulate(p, mk(p), ref, duration=0.5, sample_time=1e-3, on_divergence="return"))
+    assert [r.status for r in batch] == ["ok"] * 4 + ["diverged"]
+    # samples 0..150 kept, the NaN torque of sample 150 with them
+    assert batch[-1].meta["divergence"]["signal"] == "u" and len(batch[-1].t) == 151
+    assert batch[3].internals["u_law"].shape == (len(batch[3].t), 2)
+    for r in batch:  # the Results own writable copies of the shared, read-only reference table
+        assert r.ref["q"].flags.writeable
+
+
+def test_batch_on_the_panda_with_initial_states(lib):
+    panda, q0 = flexible_panda()
+    ref = rest_to_rest(q0, q0 + 0.3, 1.0, order=7)
+    rng = np.random.default_rng(2)
+    x0 = np.array([panda.state(q0 + 0.01 * rng.normal(size=7), np.zeros(7), None, np.zeros(7)) for _ in range(3)])
+    batch = simulate_batch(panda, [PDGravity(panda, kp=400.0, kv=60.0) for _ in range(3)], ref, duration=0.3,
+                           sample_time=1e-3, x0=x0, threads=2)
+    for x, got in zip(x0, batch, strict=True):
+        _same(got, simulate(panda, PDGravity(panda, kp=400.0, kv=60.0), ref, duration=0.3, sample_time=1e-3, x0=x))
+    assert np.abs(batch[0].x - batch[1].x).max() > 1e-4  # different initial states, different runs
+
+
+def test_batch_without_the_compiled_step_runs_them_in_turn(monkeypatch):
+    plants, makers, ref = _scara_rollouts()
+    monkeypatch.setenv("FLEXARM_NATIVE", "0")
+    batch = simulate_batch(plants[:2], [mk(p) for p, mk in zip(plants, makers, strict=True)][:2], ref, duration=0.2,
+                           sample_time=1e-3)
+    for p, mk, got in zip(plants, makers, batch, strict=False):
+        _same(got, simulate(p, mk(p), ref, duration=0.2, sample_time=1e-3))
+
+
+def test_batch_reference_is_read_only_for_the_laws(lib):
+    scara = thesis.scara2()
+
+    class Vandal(PDGravity):
+        def __call__(self, t, y, ref):
+            ref.q[:] = 0.0  # would corrupt every other rollout's reference
+            return super().__call__(t, y, ref)
+
+    with pytest.raises(ValueError, match="read-only"):
+        simulate_batch(scara, [Vandal(scara, kp=100.0, kv=2.0), PDGravity(scara, kp=100.0, kv=2.0)],
+                       cartesian_square(), duration=0.05, sample_time=1e-3)
+
+
+def test_batch_bad_input():
+    scara = thesis.scara2()
+    law = PDGravity(scara, kp=100.0, kv=2.0)
+    ref = cartesian_square()
+    with pytest.raises(ConfigError, match="controllers is empty"):
+        simulate_batch(scara, [], ref)
+    with pytest.raises(ConfigError, match="distinct"):
+        simulate_batch(scara, [law, law], ref)
+    with pytest.raises(ConfigError, match="3 plants for 2 controllers"):
+        simulate_batch([scara] * 3, [law, PDGravity(scara, kp=100.0, kv=2.0)], ref)
+    with pytest.raises(ConfigError, match="threads"):
+        simulate_batch(scara, [law], ref, threads=0)
+    with pytest.raises(ConfigError, match="x0 has 2 rows for 1 rollouts"):
+        simulate_batch(scara, [law], ref, x0=np.zeros((2, 8)))
+    with pytest.raises(ConfigError, match="x0 must be a finite state"):
+        simulate_batch(scara, [law], ref, x0=np.full((1, 8), np.nan))
