@@ -59,7 +59,7 @@ def _same(a, b):
 def test_batch_equals_the_sequential_runs(lib, threads):
     plants, makers, ref = _scara_rollouts()
     laws = [mk(p) for p, mk in zip(plants, makers, strict=True)]
-    batch = simulate_batch(plants, laws, ref, duration=0.5, sample_time=1e-3, threads=threads)
+    batch = simulate_batch(plants, laws, ref, duration=0.5, sample_time=1e-3, threads=threads, group=3)  # 3 + 2
     for p, mk, got in zip(plants, makers, batch, strict=True):
         _same(got, simulate(p, mk(p), ref, duration=0.5, sample_time=1e-3, on_divergence="return"))
     assert [r.status for r in batch] == ["ok"] * 4 + ["diverged"]
@@ -116,6 +116,8 @@ def test_batch_bad_input():
         simulate_batch([scara] * 3, [law, PDGravity(scara, kp=100.0, kv=2.0)], ref)
     with pytest.raises(ConfigError, match="threads"):
         simulate_batch(scara, [law], ref, threads=0)
+    with pytest.raises(ConfigError, match="group"):
+        simulate_batch(scara, [law], ref, group=0)
     with pytest.raises(ConfigError, match="x0 has 2 rows for 1 rollouts"):
         simulate_batch(scara, [law], ref, x0=np.zeros((2, 8)))
     with pytest.raises(ConfigError, match="x0 must be a finite state"):

@@ -23,7 +23,7 @@ from flexarm.sim.sensors import Sensors
 
 
 def simulate_batch(plants, controllers, reference, *, duration: float | None = None, sample_time: float = 0.002,
-                   x0=None, runaway: float = 1e6, threads: int = 1) -> list:
+                   x0=None, runaway: float = 1e6, threads: int = 1, group: int = 32) -> list:
     """Run rollout b = (``plants[b]``, ``controllers[b]``) against ``reference`` for b = 0..B-1, in lockstep.
 
     Each rollout gives the same Result as ``simulate(plants[b], controllers[b], reference,
@@ -47,7 +47,11 @@ def simulate_batch(plants, controllers, reference, *, duration: float | None = N
         Initial plant states (default: each plant on the reference at its static equilibrium).
     threads : int
         OpenMP threads for the plant steps (1: none). On two cores the laws run in Python on one, so a
-        second thread pays off only when the plant step dominates (benchmarks/bench_perf.py measures it).
+        second thread pays off only when the plant step dominates (benchmarks/bench_batch.py measures it).
+    group : int
+        Rollouts run in lockstep at a time (the groups one after the other, sharing the tabulated
+        reference): every sample of a group touches all its models and buffers, and past a few dozen
+        7-DOF models they no longer fit the cache (panda, 2 cores: 32 in lockstep beat 64).
 
     Without the compiled step (``FLEXARM_NATIVE=0``, no compiler) the rollouts run one after the other
     through ``simulate``: same Results.
@@ -63,6 +67,8 @@ def simulate_batch(plants, controllers, reference, *, duration: float | None = N
         raise ConfigError("controllers must be distinct objects (a law keeps state between samples)")
     if int(threads) != threads or threads < 1:
         raise ConfigError(f"threads must be a positive integer, got {threads!r}")
+    if int(group) != group or group < 1:
+        raise ConfigError(f"group must be a positive integer, got {group!r}")
     x0s = [None] * B if x0 is None else list(np.asarray(x0, dtype=float))
     if len(x0s) != B:
         raise ConfigError(f"x0 has {len(x0s)} rows for {B} rollouts")
@@ -81,7 +87,12 @@ def simulate_batch(plants, controllers, reference, *, duration: float | None = N
                 for p, c, x in zip(plants, controllers, x0s, strict=True)]
     buffers = [runner._buffers(loop.plant, R, x, len(t)) for loop, x in zip(loops, x0s, strict=True)]
     wall = time.perf_counter()
-    done, status, failure = _lockstep(lib, loops, buffers, runner._rows(t, R, ee_ref), runaway, int(threads))
+    done, status, failure = [], [], []
+    for i in range(0, B, int(group)):
+        part = _lockstep(lib, loops[i:i + group], buffers[i:i + group], runner._rows(t, R, ee_ref), runaway,
+                         int(threads))
+        for acc, got in zip((done, status, failure), part, strict=True):
+            acc.extend(got)
     R = {key: np.array(v) for key, v in R.items()}  # writable copies for the Results
     ee_ref = None if ee_ref is None else np.array(ee_ref)
     results = []
