@@ -1,6 +1,6 @@
 """flexarm ``simulate`` against its own Pinocchio-call floor and against the same plant stepped by MuJoCo.
 
-Run: ``python benchmarks/bench_perf.py [--rounds R] [--quick]`` (MuJoCo: ``pip install -e ".[bench]"``;
+Run: ``python benchmarks/bench_perf.py [--rounds R] [--quick] [--check]`` (MuJoCo: ``pip install -e ".[bench]"``;
 without it the MuJoCo columns are left empty).
 
 Cases (ideal sensors, one rollout each, best of R; RK4 at the step ``simulate`` picks, 1 kHz control):
@@ -16,8 +16,8 @@ Columns:
     armature Jm and damping Dm, deflection hinge with stiffness Ks, link damping D through a fixed
     tendon over both), RK4 at the same step, stepped from Python with the same law (reference
     tabulated in the timing, the law gets the same Measurement/ReferenceSample objects, built the same
-    way). Before timing, MuJoCo is driven open loop by flexarm's torque sequence from the same initial state and its state
-    must match flexarm's to 1e-6 (the ``|Δx|`` column);
+    way). Before timing, MuJoCo is driven open loop by flexarm's torque sequence from the same initial
+    state and its state must match flexarm's to 1e-6 (the ``|Δx|`` column);
   * floor: the Pinocchio-call floor of the flexarm run: every Pinocchio call the run makes (counted by
     wrapping the ``pinocchio`` functions for one run; the compiled step's ABA and end-point kinematics
     counted by formula: samples x substeps x 4 ABA; one FK per sample for the end point, one more
@@ -333,6 +333,9 @@ def main(argv=None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=5, help="timed runs per case and path (best is kept)")
     parser.add_argument("--quick", action="store_true", help="PD + gravity cases only, no batch table")
+    parser.add_argument("--check", action="store_true",
+                        help="exit 1 unless, for PD + gravity, compiled/MuJoCo >= 0.9 and wall/floor <= 2.75 "
+                             "(the targets 1.0 and 2.5 with a 10 %% margin for a noisy machine)")
     args = parser.parse_args(argv)
     try:
         import mujoco  # noqa: F401
@@ -364,6 +367,14 @@ def main(argv=None) -> list[dict]:
     for r in rows:
         parts = sorted(r["split"].items(), key=lambda kv: -kv[1][1])
         print(f"  {r['name']:16s} " + ", ".join(f"{k} {c} x -> {1e3 * s:.2f} ms" for k, (c, s) in parts[:6]))
+    if args.check:
+        bad = [f"{r['name']}: compiled/MuJoCo {r['rtf_native'] / r['rtf_mujoco']:.2f} < 0.9"
+               for r in rows if "PD+g" in r["name"] and r.get("rtf_mujoco") and r["rtf_native"] / r["rtf_mujoco"] < 0.9]
+        bad += [f"{r['name']}: wall/floor {r['wall_native'] / r['floor']:.2f} > 2.75"
+                for r in rows if "PD+g" in r["name"] and r["wall_native"] / r["floor"] > 2.75]
+        print("\ncheck: " + ("; ".join(bad) if bad else "PD + gravity within the margins"))
+        if bad:
+            sys.exit(1)
     if not args.quick:  # batched rollouts: 64 in lockstep against 64 sequential runs
         print()
         sys.path.insert(0, str(Path(__file__).parent))
