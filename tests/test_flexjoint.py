@@ -838,6 +838,9 @@ def test_state_and_parameter_validation():
         fj.split(np.zeros(7))
     with pytest.raises(ConfigError, match=r"state x has shape \(2, 4\)"):
         fj.dynamics(np.zeros((2, 4)), np.zeros(2))
+    for u in (np.zeros(3), 1.0, np.zeros((2, 1))):  # a scalar or (2, 1) would broadcast silently
+        with pytest.raises(ConfigError, match=r"motor torque u has shape .*, expected \(2,\)"):
+            fj.dynamics(np.zeros(8), u)
     with pytest.raises(ConfigError, match=r"q1 has shape \(3,\)"):
         fj.state(np.zeros(3))
     P = fj.parameterization()

@@ -198,9 +198,12 @@ class FlexibleJointArm:
         return a1, tau_motor / self.rotor_inertia
 
     def dynamics(self, x, u, t: float = 0.0, disturbances=()) -> np.ndarray:
-        """ẋ = f(x, u) for x = (q1, v1, q2, v2), shape (4n,)."""
+        """ẋ = f(x, u) for x = (q1, v1, q2, v2), shape (4n,), and the motor torque u (n,) [N m] (link level)."""
         q1, v1, q2, v2 = self.split(x)
-        a1, a2 = self.accelerations(t, q1, v1, q2, v2, np.asarray(u, dtype=float), disturbances)
+        u = np.asarray(u, dtype=float)
+        if u.shape != (self.n,):
+            raise ConfigError(f"motor torque u has shape {u.shape}, expected ({self.n},)")
+        a1, a2 = self.accelerations(t, q1, v1, q2, v2, u, disturbances)
         return np.concatenate([v1, a1, v2, a2])
 
     def vector_field(self, disturbances=()):
