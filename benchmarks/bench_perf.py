@@ -295,37 +295,43 @@ def law_cost_us(make_law, ref, res, T: float) -> float:
 
 
 def run_case(name, plant, make_law, ref, T: float, rounds: int, with_mujoco: bool) -> dict:
+    """One case: the rounds of the three paths interleaved (py, native, MuJoCo, py, native, ...), so that a
+    slow spell of the machine hits all of them; the best of each is kept."""
     row = {"name": name, "T": T}
-    for label, on in (("py", False), ("native", True)):
-        walls = []
+
+    def timed_simulate(on: bool):
         with native(on):
-            for _ in range(rounds):
-                law = make_law()
-                start = time.perf_counter()
-                res = simulate(plant, law, ref, sample_time=T)
-                walls.append(time.perf_counter() - start)
-        assert res.status == "ok", (name, res.status)
-        row[f"wall_{label}"] = min(walls)
-        row[label] = res
+            law = make_law()
+            start = time.perf_counter()
+            res = simulate(plant, law, ref, sample_time=T)
+            return time.perf_counter() - start, res
+
+    row["py"], row["native"] = timed_simulate(False)[1], timed_simulate(True)[1]  # warm: twin built, MuJoCo ready
     res = row["native"]
-    sim_t = float(res.t[-1])
-    row["rtf_py"], row["rtf_native"] = sim_t / row["wall_py"], sim_t / row["wall_native"]
-    row["same"] = float(np.abs(row["py"].x - res.x).max())
-    row["floor"], row["split"] = floor(plant, make_law, ref, res, T, rounds=max(5, rounds))
-    row["law_us"] = law_cost_us(make_law, ref, res, T)
-    row["substeps"], row["samples"] = res.meta["substeps"], len(res.t)
+    assert res.status == "ok" and row["py"].status == "ok", (name, res.status)
+    twin = None
     if with_mujoco:
         twin = MujocoTwin(plant, T, res.meta["substeps"])
         X_open = twin.open_loop(res.x[0], res.u)
         row["dx_open"] = float(np.abs(X_open - res.x).max())
         assert row["dx_open"] < 1e-6, f"{name}: MuJoCo twin differs from flexarm by {row['dx_open']:.3g}"
-        walls = []
-        for _ in range(rounds):
-            law = make_law()
-            wall, X_mj = twin.closed_loop(law, ref, res.x[0], len(res.t))
-            walls.append(wall)
-        row["dx_closed"] = float(np.abs(X_mj - res.x).max())
-        row["rtf_mujoco"] = sim_t / min(walls)
+    walls: dict[str, list[float]] = {"py": [], "native": [], "mujoco": []}
+    for _ in range(rounds):
+        walls["py"].append(timed_simulate(False)[0])
+        walls["native"].append(timed_simulate(True)[0])
+        if twin is not None:
+            wall, X_mj = twin.closed_loop(make_law(), ref, res.x[0], len(res.t))
+            walls["mujoco"].append(wall)
+            row["dx_closed"] = float(np.abs(X_mj - res.x).max())
+    sim_t = float(res.t[-1])
+    row["wall_py"], row["wall_native"] = min(walls["py"]), min(walls["native"])
+    row["rtf_py"], row["rtf_native"] = sim_t / row["wall_py"], sim_t / row["wall_native"]
+    if twin is not None:
+        row["rtf_mujoco"] = sim_t / min(walls["mujoco"])
+    row["same"] = float(np.abs(row["py"].x - res.x).max())
+    row["floor"], row["split"] = floor(plant, make_law, ref, res, T, rounds=max(5, rounds))
+    row["law_us"] = law_cost_us(make_law, ref, res, T)
+    row["substeps"], row["samples"] = res.meta["substeps"], len(res.t)
     return row
 
 
