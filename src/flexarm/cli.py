@@ -29,6 +29,21 @@ def _positive_seconds(text: str) -> float:
     return value
 
 
+def _json(obj) -> str:
+    """Strict JSON: a non-finite number (a diverged run's last torque can be NaN) is written as null."""
+
+    def clean(x):
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple, np.ndarray)):
+            return [clean(v) for v in x]
+        if isinstance(x, (float, np.floating)):
+            return float(x) if np.isfinite(x) else None
+        return x
+
+    return json.dumps(clean(obj), indent=2, allow_nan=False)
+
+
 def _table(rows: list[tuple[str, dict]]) -> str:
     head = f"{'scenario':32s} {'status':9s} {'max e [deg]':>20s} {'rms e [deg]':>20s} {'max cart [m]':>12s} " \
            f"{'max |u| [Nm]':>20s}"
@@ -105,7 +120,7 @@ def cmd_run(args) -> int:
         folder = out_root / sc.name.replace("/", "_")
         folder.mkdir(parents=True, exist_ok=True)
         res.save(folder / "result.npz")
-        (folder / "metrics.json").write_text(json.dumps(m, indent=2))
+        (folder / "metrics.json").write_text(_json(m))
         if not args.no_plots:
             import matplotlib.pyplot as plt
 
@@ -120,7 +135,7 @@ def cmd_run(args) -> int:
             except FlexarmError as exc:
                 print(f"{sc.name}: no Meshcat HTML ({exc})", file=sys.stderr)
     if args.json:
-        print(json.dumps({name: m for name, m in rows}, indent=2))
+        print(_json({name: m for name, m in rows}))
     else:
         print(_table(rows))
         print(f"\nresults, metrics and plots written to {out_root}/<scenario>/")
@@ -157,8 +172,8 @@ def cmd_sweep(args) -> int:
         summary[law] = {"runs": len(sub), "ok": len(ok), "success_rate": len(ok) / max(len(sub), 1),
                         "median_max_cartesian_error_m": float(np.median(cart)) if len(ok) else None,
                         "p95_max_cartesian_error_m": float(np.percentile(cart, 95)) if len(ok) else None}
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(json.dumps(summary, indent=2))
+    (out / "summary.json").write_text(_json(summary))
+    print(_json(summary))
     if not args.json:
         print(f"table, summary and plot written to {out}/")
     return 0
