@@ -1,0 +1,118 @@
+"""Per-sample cost of every registered law, default construction, on scara2 and the 7-DOF panda.
+
+Run: ``python benchmarks/bench_laws.py [--rounds R] [--duration S] [--check]``.
+
+For each arm (scara2 of the thesis; the panda with catalogue-sized drives, ``with_drives``) and each
+registered law that has a default construction (``registry.get(name).default(model, sample_time=T,
+reference=ref)``, the construction the CLI and ``checked_law`` start from, here without the pre-run
+check: only the cost is measured), one closed-loop run of ``--duration`` s at T = 1 ms with ideal
+sensors records the measurements the law sees; the law is then replayed on those measurements and
+the run's reference samples ``--rounds`` times from a fresh construction (reset first, as the loop
+does), and the median per-sample cost is reported [µs]. A law that diverges in the recording run is
+replayed on the samples before the divergence (the status column says so).
+
+Goal 1 of the performance issue: every law <= 150 µs per sample on the panda and <= 60 µs on scara2
+(``--check`` exits 1 when a law is above its goal with 10 % slack and lists the laws).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+import warnings
+
+import numpy as np
+
+import flexarm as fa
+from flexarm.control import registry
+from flexarm.flexjoint import thesis, with_drives
+from flexarm.signals import ReferenceSample
+from flexarm.sim.loop import measurement
+from flexarm.sim.result import REF_KEYS
+from flexarm.trajectories import rest_to_rest
+
+T = 0.001
+#: goal 1 of the performance issue [µs per sample]
+GOAL_US = {"scara2": 60.0, "panda": 150.0}
+
+
+def arms():
+    """(label, plant, reference) of the two benchmark arms."""
+    scara = thesis.scara2()
+    q0 = np.array([0.3, 0.9])
+    yield "scara2", scara, rest_to_rest(q0, q0 + np.array([0.4, -0.5]), 1.0, order=9)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the URDF damping notice of with_drives
+        panda = with_drives(fa.load("panda"))
+    q0 = np.array([0.0, -0.4, 0.0, -2.0, 0.0, 1.6, 0.8])
+    yield "panda", panda, rest_to_rest(q0, q0 + np.array([0.3, -0.3, 0.3, -0.3, 0.3, -0.3, 0.3]), 1.0, order=9)
+
+
+def recorded(plant, make_law, ref, duration: float):
+    """(measurements, reference samples, status) of one closed-loop run of ``make_law()``."""
+    res = fa.simulate(plant, make_law(), ref, sample_time=T, duration=duration, on_divergence="return")
+    N = len(res.t)
+    keys = sorted(make_law().measures)
+    meas = [measurement(k * T, {s: res.y[s][k] for s in keys}, "replay") for k in range(N)]
+    refs = [ReferenceSample(res.t[k], *(res.ref[key][k] for key in REF_KEYS),
+                            None if res.ee_ref is None else res.ee_ref[k]) for k in range(N)]
+    return meas, refs, res.status
+
+
+def replay_us(make_law, meas, refs, rounds: int) -> tuple[float, float, float]:
+    """(min, median, max) over ``rounds`` fresh laws of the mean per-sample cost [µs] on the recording."""
+    costs = []
+    for _ in range(rounds):
+        law = make_law()
+        law.reset(0.0, meas[0], refs[0])
+        start = time.perf_counter()
+        for k, (y, r) in enumerate(zip(meas, refs, strict=True)):
+            law(k * T, y, r)
+        costs.append((time.perf_counter() - start) / len(meas) * 1e6)
+    return min(costs), statistics.median(costs), max(costs)
+
+
+def main(argv=None) -> list[dict]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=int, default=5, help="replays per law (fresh construction each)")
+    parser.add_argument("--duration", type=float, default=0.5, help="recorded run [s] (1 kHz)")
+    parser.add_argument("--check", action="store_true",
+                        help="exit 1 unless every law is within its goal (scara2 60 µs, panda 150 µs) + 10 %%")
+    args = parser.parse_args(argv)
+    rows = []
+    print(f"per-sample law cost, default constructions, T = {1e3 * T:g} ms, median of {args.rounds} replays "
+          f"of a {args.duration:g} s run [µs] (min-max)\n")
+    print(f"{'arm':8s} {'law':22s} {'family':8s} {'median':>8s} {'min-max':>17s} {'goal':>6s}  status")
+    for label, plant, ref in arms():
+        for spec in registry.specs():
+            if not spec.has_default:
+                continue
+
+            def make_law(spec=spec, plant=plant, ref=ref):
+                return spec.default(plant, sample_time=T, reference=ref)
+
+            try:
+                meas, refs, status = recorded(plant, make_law, ref, args.duration)
+            except Exception as exc:  # a default that cannot be built or run here: shown, not hidden
+                print(f"{label:8s} {spec.name:22s} {spec.family:8s} {'-':>8s} {'':>17s} {GOAL_US[label]:6.0f}  "
+                      f"{type(exc).__name__}: {str(exc)[:60]}")
+                rows.append({"arm": label, "law": spec.name, "median_us": float("nan"), "status": "error"})
+                continue
+            lo, med, hi = replay_us(make_law, meas, refs, args.rounds)
+            rows.append({"arm": label, "law": spec.name, "median_us": med, "min_us": lo, "max_us": hi,
+                         "status": status})
+            print(f"{label:8s} {spec.name:22s} {spec.family:8s} {med:8.1f} {f'{lo:.1f}-{hi:.1f}':>17s} "
+                  f"{GOAL_US[label]:6.0f}  {status}")
+    if args.check:
+        over = [f"{r['arm']} {r['law']} {r['median_us']:.0f} µs" for r in rows
+                if not r["median_us"] <= 1.1 * GOAL_US[r["arm"]]]
+        print("\ncheck: " + ("above goal: " + ", ".join(over) if over else "every law within its goal"))
+        if over:
+            sys.exit(1)
+    return rows
+
+
+if __name__ == "__main__":
+    main()
