@@ -4,8 +4,9 @@ The thesis's theorems are continuous-time; a law is sampled at T with a zero-ord
 measurements are differentiated and filtered at the same rate. Whether that loop is stable is
 decided by the one-period map z_k -> z_{k+1} of the *whole* loop (plant state, sensor memory,
 controller memory, observer memory). :func:`sampled_stability` linearises that map by central finite
-differences **through the same code the simulator runs** (:class:`flexarm.sim.loop.ClosedLoop`) at a
-sample of the reference, and returns its eigenvalues: |λ|max < 1 means locally stable there.
+differences **through the same code the simulator runs** (:meth:`flexarm.sim.loop.ClosedLoop.period`:
+measure, decide, advance) at a sample of the reference, and returns its eigenvalues: |λ|max < 1 means
+locally stable there.
 
 Components with memory (sensor chains, adaptive laws, observers) expose it as ``memory() -> (m,)`` and
 ``set_memory(z)`` (:mod:`flexarm.protocols`); memoryless laws need nothing. Sensor noise is switched off
@@ -65,8 +66,7 @@ def sampled_stability(plant, controller, reference, *, sample_time: float, t: fl
     r0 = reference(0.0)
     x = plant.state(r0.q, r0.dq, None, r0.dq) if x0 is None else np.array(x0, dtype=float)
     for k in range(k_star):
-        u, *_ = loop.control(k, x, first=(k == 0))
-        x = loop.advance(k, x, u)
+        x = loop.period(k, x)
         if not np.all(np.isfinite(x)) or np.abs(x).max() > 1e6:
             raise DivergenceError(f"the loop diverged at t = {(k + 1) * T:.4f} s, before the linearisation point "
                                   f"t = {k_star * T:.4f} s: choose an earlier t", time=(k + 1) * T)
@@ -75,9 +75,7 @@ def sampled_stability(plant, controller, reference, *, sample_time: float, t: fl
 
     def one_period(z: np.ndarray) -> np.ndarray:
         loop.set_memory(z[4 * n:])
-        u, *_ = loop.control(k_star, z[:4 * n], first=False)
-        x_next = loop.advance(k_star, z[:4 * n], u)
-        return np.concatenate([x_next, loop.memory()])
+        return np.concatenate([loop.period(k_star, z[:4 * n]), loop.memory()])
 
     J = np.empty((z0.size, z0.size))
     for i in range(z0.size):

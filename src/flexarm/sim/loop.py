@@ -2,12 +2,16 @@
 
 Per sample k (t_k = k T):  sensors -> observer update (measurement of t_k, u(k-1)) -> Measurement
 (only the declared signals, with the observer's estimate as ``q1_hat``/``v1_hat`` if declared) ->
-controller -> saturation -> plant integrated over [t_k, t_k + T] with u held (zero-order hold).
-What the law and the observer receive is read-only (:mod:`flexarm.protocols`).
+controller -> saturation -> plant integrated over [t_k, t_k + T] with u held (zero-order hold):
+:meth:`ClosedLoop.measure`, :meth:`ClosedLoop.decide` and :meth:`ClosedLoop.advance`, one after the
+other in :meth:`ClosedLoop.period` (the map :func:`flexarm.analysis.sampled_stability` linearises).
+:mod:`flexarm.sim.kernel` runs the same pieces along a whole sample grid for ``simulate`` and
+``simulate_batch``. What the law and the observer receive is read-only (:mod:`flexarm.protocols`).
 
-The plant is integrated by fixed-step RK4 with ``substeps`` steps per sample (sized from the fastest
-mode of the linearised plant unless given), or by an adaptive high-accuracy reference integrator
-(``method="reference"``: scipy DOP853, rtol 1e-10) for checking the fixed-step results.
+The plant is integrated by fixed-step RK4 (:func:`rk4`, or its compiled twin) with ``substeps`` steps
+per sample (sized from the fastest mode of the linearised plant unless given), or by an adaptive
+high-accuracy reference integrator (``method="reference"``: scipy DOP853, rtol 1e-10) for checking the
+fixed-step results.
 """
 
 from __future__ import annotations
@@ -191,18 +195,30 @@ class ClosedLoop:
         #: u(k-1), the torque held over the last interval: the side observer's input at sample k
         self.u_held = readonly(np.zeros(n))
 
-    def measurement(self, t: float, y: dict, measures, source: str) -> Measurement:
-        return Measurement(t, {s: y[s] for s in measures}, source=source)
+    def measure(self, x: np.ndarray) -> dict:
+        """What the sensor chain delivers for the plant state x (4n,) at this sample: every signal of
+        :data:`flexarm.signals.SIGNALS`, each a read-only (n,) array (the chain's memory moves on)."""
+        n = self.n
+        return self.chain.measure(x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:])
 
-    def control(self, k: int, x: np.ndarray, r=None, *, first: bool):
-        """Sensors, law, saturation and observer at sample k (reference sample ``r``, evaluated here if
-        None); returns (u, y, r, estimate)."""
-        n, t = self.n, k * self.T
-        q1, v1, q2, v2 = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
-        r = readonly_sample(self.reference(t)) if r is None else r
-        y = self.chain.measure(q1, v1, q2, v2)
-        u, est = self.decide(k, y, r, first=first)
-        return u, y, r, est
+    def period(self, k: int, x: np.ndarray, r=None) -> np.ndarray:
+        """One sample period from the plant state x at t_k: measure, decide, advance; returns x(t_{k+1})
+        (4n,). ``r`` is the reference sample at t_k (evaluated here if None); the law and the observer are
+        reset at k = 0."""
+        r = readonly_sample(self.reference(k * self.T)) if r is None else r
+        u, _ = self.decide(k, self.measure(x), r, first=(k == 0))
+        return self.advance(k, x, u)
+
+    def law(self, t: float, y: dict, r, *, first: bool) -> np.ndarray:
+        """u = controller(t, Measurement of ``y``, r) [N m] (n,), float64, checked for shape; ``y`` holds
+        exactly the declared signals (read-only arrays). At the first sample the law is reset first."""
+        meas = measurement(t, y, self.ctl_name)
+        if first:
+            self.controller.reset(t, meas, r)
+        u = as_torque(self.controller(t, meas, r), self.ctl_name)
+        if u.shape != (self.n,):
+            raise ConfigError(f"{self.ctl_name} returned u of shape {u.shape}, expected ({self.n},)")
+        return u
 
     def decide(self, k: int, y: dict, r, *, first: bool):
         """Observer, law and saturation at sample k from the sensor values ``y`` (a dict holding at least
@@ -222,12 +238,7 @@ class ClosedLoop:
             if self._est_keys:
                 hat = {"q1_hat": est.q1, "v1_hat": est.v1}
                 y = {**y, **{s: readonly(hat[s]) for s in self._est_keys}}
-        meas = measurement(t, {s: y[s] for s in self._ctl_keys}, self.ctl_name)
-        if first:
-            self.controller.reset(t, meas, r)
-        u = as_torque(self.controller(t, meas, r), self.ctl_name)
-        if u.shape != (self.n,):
-            raise ConfigError(f"{self.ctl_name} returned u of shape {u.shape}, expected ({self.n},)")
+        u = self.law(t, {s: y[s] for s in self._ctl_keys}, r, first=first)
         if self.limit is not None:
             u = np.clip(u, -self.limit, self.limit)
         if observer is not None:

@@ -109,6 +109,14 @@ class Sensors:
         return SensorChain(self, plant, sample_time)
 
 
+def computed_acceleration(v2: np.ndarray, v2_prev: np.ndarray | None, T: float) -> np.ndarray:
+    """The computed motor acceleration a2 of (5.7), the backward difference (v2(t_k) - v2(t_{k-1})) / T
+    [rad/s²] of the motor velocity [rad/s] at the sample period T [s]; zeros at the first sample
+    (``v2_prev`` None). Rows (n,) or whole runs (N, n) alike: the sensor chain (from the measured v2)
+    and the simulator's ideal sensors (from the plant state) both call it."""
+    return np.zeros_like(v2) if v2_prev is None else (v2 - v2_prev) / T
+
+
 def _readonly(a: np.ndarray) -> np.ndarray:
     view = a.view()
     view.flags.writeable = False
@@ -183,7 +191,7 @@ class SensorChain:
                  "v2": self._corrupt("v2", v2) if "v2" in touched else v2}
         else:
             y = {"q1": q1, "v1": v1, "q2": q2, "v2": v2}
-        a2 = np.zeros(self.n) if self.prev_v2 is None else (y["v2"] - self.prev_v2) / self.T  # (5.7)
+        a2 = computed_acceleration(y["v2"], self.prev_v2, self.T)  # (5.7)
         self.prev_v2 = y["v2"]
         y["a2"] = self._corrupt("a2", a2) if "a2" in touched else a2
         y = {s: _readonly(v) for s, v in y.items()}  # the readers cannot alter the chain's memory or the plant
