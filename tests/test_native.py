@@ -122,7 +122,7 @@ def test_loop_uses_the_native_step_only_in_the_plain_case(lib, plants, monkeypat
 
 
 class _Blows(BlowsAt):
-    """BlowsAt with (empty) internals: simulate takes its general loop for it."""
+    """BlowsAt with (empty) internals, asked for every sample."""
 
     def internals(self):
         return {}
@@ -162,28 +162,27 @@ def test_falls_back_to_python_with_one_warning(plants, monkeypatch, tmp_path):
 
 
 def test_direct_loop_equals_the_general_loop(lib, plants, monkeypatch):
-    """The direct hot loop (ideal sensors, no observer, silent law, compiled step) and the general loop
-    produce the same runs bit for bit, and the same divergence report."""
-    import flexarm.sim.runner as runner
+    """The kernel's direct path (ideal sensors, no observer, no saturation: the law on the state row) and
+    its general path (sensor chain, ClosedLoop.decide) produce the same runs bit for bit, and the same
+    divergence report."""
+    import flexarm.sim.kernel as kernel
 
-    direct, taken = runner._direct_loop, []
+    direct, taken = kernel.fast_path, []
 
-    def spy(*args, **kw):
-        taken.append(True)
-        return direct(*args, **kw)
+    def spy(loop):
+        taken.append(direct(loop))
+        return taken[-1]
 
-    def general_only(loop, X, U, ref_rows, runaway):  # what simulate would do without the direct loop
-        n = U.shape[1]
-        Y = {s: np.empty((len(U), n)) for s in ("q1", "v1", "q2", "v2", "a2")}
-        return runner._general_loop(loop, X, U, Y, ref_rows, runner._Recorder(len(U)), None, False, runaway)
+    def general_only(loop):  # what the kernel would do without its direct path
+        return False
 
     monkeypatch.setenv("FLEXARM_NATIVE", "1")
     for plant, law, ref, duration in _cases(plants):
         runs = []
         for fn in (spy, general_only):
-            monkeypatch.setattr(runner, "_direct_loop", fn)
+            monkeypatch.setattr(kernel, "fast_path", fn)
             runs.append(simulate(plant, law, ref, duration=duration, sample_time=1e-3))
-        assert taken, "the PD + gravity run did not take the direct loop"
+        assert any(taken), "the PD + gravity run did not take the direct path"
         a, b = runs
         for key in ("x", "u", "ee"):
             np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
@@ -192,7 +191,7 @@ def test_direct_loop_equals_the_general_loop(lib, plants, monkeypatch):
     plant, _, ref, _ = next(_cases(plants))
     out = []
     for fn in (direct, general_only):
-        monkeypatch.setattr(runner, "_direct_loop", fn)
+        monkeypatch.setattr(kernel, "fast_path", fn)
         with pytest.raises(DivergenceError) as err:
             simulate(plant, BlowsAt(plant, 20), ref, duration=0.1, sample_time=1e-3)
         out.append(err.value.result)

@@ -2,7 +2,7 @@
 
 :func:`l2_gain_run` integrates the rigid closed loop by the simulator's classical RK4
 (:func:`flexarm.sim.loop.rk4`, the law evaluated at every stage: the property is a continuous-time one)
-along the reference tabulated by the simulator's :func:`flexarm.sim.runner.tabulate_reference`, and
+along the reference tabulated by the simulator's :func:`flexarm.sim.kernel.tabulate_reference`, and
 accumulates the integrals of the dissipation inequality of Lemma 6.3.1.
 """
 
@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 
 from flexarm.signals import ReferenceSample
+from flexarm.sim.kernel import tabulate_reference
 from flexarm.sim.loop import rk4
 from flexarm.sim.result import REF_KEYS
-from flexarm.sim.runner import tabulate_reference
 
 
 def l2_gain_run(arm, law, reference, *, duration: float, step: float, disturbance=None, e0=None, de0=None) -> dict:

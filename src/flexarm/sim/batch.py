@@ -2,9 +2,10 @@
 
 A Monte Carlo study or a gain sweep runs the same reference on many plants (or with many gain sets).
 Run one after the other, every rollout pays the whole per-sample overhead of the loop on its own;
-run in lockstep, the B rollouts share one ReferenceSample per sample, and after the B laws have been
-called in turn one C call (``fj_advance_batch``) steps all B compiled plants, spread over ``threads``
-OpenMP threads. Each rollout's arithmetic is exactly that of ``simulate`` (tested bit for bit).
+run in lockstep, the B rollouts share one ReferenceSample per sample, and after the B kernels have
+each taken their sample (:meth:`flexarm.sim.kernel.Kernel.sample`: measurement, law) one C call
+(``fj_advance_batch``) steps all B compiled plants, spread over ``threads`` OpenMP threads. Each
+rollout's arithmetic is exactly that of ``simulate`` (tested bit for bit).
 """
 
 from __future__ import annotations
@@ -16,9 +17,10 @@ import numpy as np
 
 from flexarm.errors import ConfigError
 from flexarm.signals import ReferenceSample
-from flexarm.sim import runner
 from flexarm.sim._native import library, release
+from flexarm.sim.kernel import Kernel, sample_grid
 from flexarm.sim.loop import ClosedLoop
+from flexarm.sim.runner import simulate
 from flexarm.sim.sensors import Sensors
 
 
@@ -72,33 +74,26 @@ def simulate_batch(plants, controllers, reference, *, duration: float | None = N
     x0s = [None] * B if x0 is None else list(np.asarray(x0, dtype=float))
     if len(x0s) != B:
         raise ConfigError(f"x0 has {len(x0s)} rows for {B} rollouts")
-    T, t, R, ee_ref, modes_q = runner._sample_grid(reference, duration, sample_time)
-    for table in (*R.values(), ee_ref):
-        if table is not None:
-            table.flags.writeable = False  # one reference for all: no law may alter another's
-    loops = [ClosedLoop(p, c, reference, sample_time=T, sensors=Sensors(), mode_configurations=modes_q)
+    grid = sample_grid(reference, duration, sample_time)  # one for all; its rows reach the laws read-only
+    loops = [ClosedLoop(p, c, reference, sample_time=grid.T, sensors=Sensors(), mode_configurations=grid.modes_q)
              for p, c in zip(plants, controllers, strict=True)]
     lib = library() if all(loop.native is not None for loop in loops) else None
     if lib is None:
         for loop in loops:
             release(loop.native)
-        return [runner.simulate(p, c, reference, duration=duration, sample_time=T, x0=x, runaway=runaway,
-                                on_divergence="return")
+        return [simulate(p, c, reference, duration=duration, sample_time=grid.T, x0=x, runaway=runaway,
+                         on_divergence="return")
                 for p, c, x in zip(plants, controllers, x0s, strict=True)]
-    buffers = [runner._buffers(loop.plant, R, x, len(t)) for loop, x in zip(loops, x0s, strict=True)]
+    kernels = [Kernel(loop, grid, x, runaway=runaway) for loop, x in zip(loops, x0s, strict=True)]
     wall = time.perf_counter()
     done, status, failure = [], [], []
     for i in range(0, B, int(group)):
-        part = _lockstep(lib, loops[i:i + group], buffers[i:i + group], runner._rows(t, R, ee_ref), runaway,
-                         int(threads))
+        part = _lockstep(lib, kernels[i:i + group], grid.rows(), int(threads))
         for acc, got in zip((done, status, failure), part, strict=True):
             acc.extend(got)
-    R = {key: np.array(v) for key, v in R.items()}  # writable copies for the Results
-    ee_ref = None if ee_ref is None else np.array(ee_ref)
     results = []
-    for b, (loop, (X, U, Y, internals)) in enumerate(zip(loops, buffers, strict=True)):
-        result, message = runner._finish(loop, t, X, U, R, Y, internals, ee_ref, done[b], status[b], failure[b],
-                                         wall)
+    for b, kernel in enumerate(kernels):
+        result, message = kernel.result(done[b], status[b], failure[b], wall)
         if message is not None:
             result.meta["divergence"]["message"] = message
         results.append(result)
@@ -108,48 +103,36 @@ def simulate_batch(plants, controllers, reference, *, duration: float | None = N
     return results
 
 
-def _lockstep(lib, loops, buffers, ref_rows, runaway: float, threads: int):
-    """The batched loop; returns per rollout (samples done, status, failure) as :func:`runner._direct_loop`."""
-    B, N = len(loops), len(buffers[0][1])
-    n = [loop.plant.n for loop in loops]
-    for loop, (X, U, _, _) in zip(loops, buffers, strict=True):
-        loop.native.bind(X, U, loop.T / loop.substeps, loop.substeps, runaway)
-    laws = [(b, loop.controller, loop.ctl_name, runner._signal_rows(buffers[b][0], n[b], loop.needed),
-             "a2" in loop.needed, runner._logs(loop.controller, None), buffers[b]) for b, loop in enumerate(loops)]
+def _lockstep(lib, kernels, ref_rows, threads: int):
+    """The batched loop: per sample every running kernel's :meth:`~flexarm.sim.kernel.Kernel.sample`, then one
+    ``fj_advance_batch`` call for all (the plants bound to the kernels' buffers); returns per rollout
+    (samples done, status, failure) as :meth:`~flexarm.sim.kernel.Kernel.run`."""
+    B, N = len(kernels), kernels[0].grid.N
     done, status, failure = [N] * B, ["ok"] * B, [None] * B
-    active = laws
-    handles = (ctypes.c_void_p * B)(*(loop.native.handle for loop in loops))
+    active = list(range(B))
+    handles = (ctypes.c_void_p * B)(*(kernel.loop.native.handle for kernel in kernels))
     codes = np.full(B, -1, dtype=np.intc)
-    new_sample, T = tuple.__new__, loops[0].T
+    new_sample = tuple.__new__
     k = -1
     try:
         for k, row in enumerate(ref_rows):
             r = new_sample(ReferenceSample, row)
-            for b, law, name, cols, need_a2, logs, (X, U, _, internals) in active:
-                y = {sig: col[k] for sig, col in cols}
-                if need_a2:
-                    y["a2"] = runner.ideal_a2(X, k, slice(3 * n[b], 4 * n[b]), T)
-                U[k] = runner.call_law(law, name, k, row[0], y, r, (n[b],))
-                if logs:
-                    items = law.internals()
-                    if items:
-                        internals.record(k, items.items())
+            for b in active:
+                kernels[b].sample(k, r)
             lib.fj_advance_batch(handles, len(active), k, codes.ctypes.data, threads)
             if np.any(codes[:len(active)] != -1):
                 keep = []
-                for i, entry in enumerate(active):
-                    b, name = entry[0], entry[2]
+                for i, b in enumerate(active):
                     if codes[i] == -1:
-                        keep.append(entry)
+                        keep.append(b)
                         continue
-                    done[b], status[b] = k + 1, "diverged"
-                    failure[b] = runner.native_failure(int(codes[i]), k, T, n[b], name)
+                    done[b], status[b], failure[b] = k + 1, "diverged", kernels[b].failure(int(codes[i]), k)
                 active = keep
-                handles = (ctypes.c_void_p * max(len(active), 1))(*(loops[e[0]].native.handle for e in active))
+                handles = (ctypes.c_void_p * max(len(active), 1))(*(kernels[b].loop.native.handle for b in active))
                 codes[:] = -1
                 if not active:
                     break
     except KeyboardInterrupt:  # Ctrl-C: keep the samples every running rollout finished
-        for entry in active:
-            done[entry[0]], status[entry[0]] = max(k, 0), "interrupted"
+        for b in active:
+            done[b], status[b] = max(k, 0), "interrupted"
     return done, status, failure
