@@ -362,3 +362,30 @@ def test_ros2_bag_loader(tmp_path, scara_real):
         iddata.load_bag(bag, ("joint1", "joint2"), topics={**iddata.BAG_TOPICS, "/torques": {"effort": "tau"}})
     with pytest.raises(ConfigError, match="lacks joint 'joint3'"):
         iddata.load_bag(bag, ("joint1", "joint3"))
+
+
+def test_physical_solve_is_a_projection_closer_to_the_truth(scara):
+    """What holds of the physically consistent solve when the LS optimum is not physical (short, noisy SCARA data:
+    0.4 s, torque noise 10x the default): the objective is ||A_w (P - P_LS)||², so the solve is the projection of
+    P_LS onto the convex set of physical parameters in the metric W = A_wᵀA_w of the estimation data; the truth is
+    in that set, hence ||P_phys - P_true||_W <= ||P_LS - P_true||_W (the non-expansiveness of a convex
+    projection). On validation data no such bound exists in general (another metric, another noise); here the
+    physical solve is better on validation by 23 % (asserted: not worse)."""
+    from flexarm.identify.estimators import _flexible_system, _solve, prepare
+
+    ref = random_excitation(scara.arm, plant=scara, seed=2, periods=0.4)
+    d = run_experiment(scara, ref, seed=2, torque_noise=10 * 2e-3 * np.array([2000.0, 1000.0]))
+    v = run_experiment(scara, random_excitation(scara.arm, plant=scara, seed=102, periods=0.4), seed=52)
+    ls, ph = flexible_ls(d, scara.arm, method="wls"), physical_ls(d, scara.arm)
+    assert ph.settings["status"] == "optimal" and is_physical(ph.pi)  # the constraints are active
+    system = _flexible_system(scara.arm, prepare(d), ())
+    P_ls, _, w, _ = _solve(system, "wls")
+    np.testing.assert_allclose(P_ls, ls.values, rtol=1e-12)
+    truth = d.meta["truth"]
+    P_true = np.concatenate([truth[g] for g in ("stiffness", "base_parameters", "link_damping", "rotor_inertia",
+                                                "motor_damping")])
+    Aw = system.A * w[:, None]
+    dist_ls, dist_ph = np.linalg.norm(Aw @ (ls.values - P_true)), np.linalg.norm(Aw @ (ph.values - P_true))
+    assert dist_ph <= dist_ls * (1 + 1e-6), (dist_ph, dist_ls)  # seen 0.377 against 0.388
+    v_ls, v_ph = residuals(ls, v, scara.arm)["relative"], residuals(ph, v, scara.arm)["relative"]
+    assert v_ph <= v_ls, (v_ph, v_ls)  # seen 0.0529 against 0.0690

@@ -10,6 +10,10 @@ Design -> experiment -> estimate -> validate:
                                    (Swevers et al. 1997: κ of the stacked base regressor within the limits)
 :mod:`.experiment`                 :func:`run_experiment`: the excitation on a flexible plant under a stock
                                    law with realistic sensing -> IdentificationData
+:mod:`.frequency`                  the motor-side-only route: :func:`design_multisine`,
+                                   :func:`run_frequency_experiment` (multisine torques at held poses),
+                                   :func:`frequency_response` (indirect closed-loop spectra),
+                                   :func:`frequency_fit` (Ks, Jm, Dm, D, M(q0) of the linearised model)
 :mod:`.estimators`                 :func:`flexible_ls` (IDIM-LS/WLS of Ks, π_b, D, Jm, Dm, Coulomb),
                                    :func:`physical_ls` (pseudo-inertias ⪰ 0, cvxpy), :func:`link_ls`,
                                    :func:`drive_ls`, :func:`residuals`, :func:`relative_errors`
@@ -41,18 +45,32 @@ from flexarm.identify.excitation import (
     random_excitation,
 )
 from flexarm.identify.experiment import realistic_sensors, run_experiment, truth
+from flexarm.identify.frequency import (
+    FrequencyResponse,
+    Multisine,
+    design_multisine,
+    frequency_fit,
+    frequency_response,
+    receptance,
+    run_frequency_experiment,
+)
 
 __all__ = [
     "Estimate",
     "ExcitationDesign",
     "FourierExcitation",
+    "FrequencyResponse",
     "IdentificationData",
+    "Multisine",
     "Preprocessing",
     "check_limits",
     "condition_number",
     "design_excitation",
+    "design_multisine",
     "drive_ls",
     "flexible_ls",
+    "frequency_fit",
+    "frequency_response",
     "from_columns",
     "is_physical",
     "link_ls",
@@ -63,8 +81,10 @@ __all__ = [
     "pseudo_inertia",
     "random_excitation",
     "realistic_sensors",
+    "receptance",
     "relative_errors",
     "residuals",
     "run_experiment",
+    "run_frequency_experiment",
     "truth",
 ]

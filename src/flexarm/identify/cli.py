@@ -1,6 +1,7 @@
 """``flexarm identify``: the identification chain on the command line.
 
     flexarm identify --robot SOURCE [--data FILE [--validation FILE]] [--json] [--out DIR] ...
+    flexarm identify --robot SOURCE --route frequency [--configurations C] [--inertia fit|given] [--json] ...
 
 Without ``--data`` the chain runs on the simulated arm: the robot's flexible plant (scara2 / one_link keep the
 thesis tables, any other SOURCE gets :func:`flexarm.flexjoint.with_drives`), a designed Fourier excitation
@@ -10,6 +11,11 @@ Parquet, columns of :mod:`flexarm.identify.data`) is identified against the robo
 (report.json, report.txt, identification.png and, for simulated runs, the data sets as CSV) is written to
 OUT/identify_<robot>/; ``--json`` prints report.json (estimates with std and, on simulated data, the
 ``relative_error`` of each identified quantity).
+
+``--route frequency`` is the motor-side-only route (:mod:`flexarm.identify.frequency`) on the simulated arm:
+multisine torques added to PD + gravity at ``--configurations`` poses, motor encoders and torques only, the
+matrix two-mass model fitted to the frequency responses; ``--json`` gives ``relative_error.stiffness`` and
+``relative_error.rotor_inertia`` (and ``motor_damping``, ``link_damping``, ``link_inertia_seen``).
 """
 
 from __future__ import annotations
@@ -51,6 +57,13 @@ def add_parser(subparsers, parents=()) -> argparse.ArgumentParser:
     p.add_argument("--exact", action="store_true",
                    help="simulated run: ideal sensors and the plant's exact accelerations (recovery to rounding)")
     p.add_argument("--method", choices=("ls", "wls"), default="wls", help="least squares or weighted (default)")
+    p.add_argument("--route", choices=("time", "frequency"), default="time",
+                   help="time: the inverse dynamic model on motor and link data (default); frequency: Ks, Jm from "
+                   "motor-side frequency responses only (simulated run)")
+    p.add_argument("--configurations", type=_positive_int, default=2, metavar="C",
+                   help="frequency route: poses at which the arm is held (default 2)")
+    p.add_argument("--inertia", choices=("fit", "given"), default="fit",
+                   help="frequency route: fit the link inertia M(q0) of each pose (default) or take the URDF's")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs", type=_out_folder, help="output folder (default: runs/)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figure")
@@ -68,6 +81,27 @@ def cmd_identify(args) -> int:
     if args.validation and not args.data:
         raise ConfigError("--validation needs --data (a simulated run makes its own validation experiment)")
     plant, _ = _plant(args)
+    if args.route == "frequency":
+        from flexarm.identify.report import simulated_frequency_chain
+
+        if args.data:
+            raise ConfigError("--route frequency runs the simulated experiments (a log's multisine and poses are not "
+                              "CSV columns: use flexarm.identify.frequency_fit with meta['frequency'] from Python)")
+        _info(args, repr(plant))
+        periods = None if args.periods == 2.0 else max(2, round(args.periods))
+        report = simulated_frequency_chain(plant, count=args.configurations, sample_time=args.sample_time,
+                                           periods=periods, inertia=args.inertia, exact=args.exact, seed=args.seed)
+        folder = Path(args.out) / f"identify_{folder_name(args.robot)}_frequency"
+        summary = report.to_dict()
+        summary["files"] = [str(p) for p in write_report(folder, report, plots=not args.no_plots,
+                                                         data_files=False)]
+        if args.json:
+            print(_json(summary))
+        else:
+            print(report.text())
+            print(f"written to {folder}/")
+        sys.stdout.flush()
+        return 0
     if args.data:
         def read(path):  # a folder is a ROS 2 bag (default topics of flexarm.identify.data.BAG_TOPICS)
             return (load_bag if Path(path).is_dir() else load)(path, joint_names=plant.arm.joint_names)
@@ -101,7 +135,7 @@ def write_report(folder: Path, report, *, plots: bool = True, data_files: bool =
     folder.mkdir(parents=True, exist_ok=True)
     files = [atomic_write(folder / "report.json", _json(report.to_dict())),
              atomic_write(folder / "report.txt", report.text() + "\n")]
-    if data_files:
+    if data_files and hasattr(report, "validation_data"):
         files.append(report.data.save(folder / "estimation.csv"))
         if report.validation_data is not None:
             files.append(report.validation_data.save(folder / "validation.csv"))

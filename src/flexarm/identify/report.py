@@ -218,3 +218,172 @@ def simulated_chain(plant, *, sample_time: float = 1e-3, periods: float = 2.0, h
     val_ref = random_excitation(plant.arm, plant=plant, harmonics=H, seed=seed + 1000)
     validation = run_experiment(plant, val_ref, sample_time=sample_time, sensors=sensors, seed=seed + 1)
     return identify(plant.arm, data, validation=validation, method=method)
+
+
+@dataclass(frozen=True, eq=False)
+class FrequencyReport:
+    """The motor-side-only frequency route (:mod:`flexarm.identify.frequency`): estimate, responses and (for
+    simulated data) relative errors.
+
+    Attributes
+    ----------
+    estimate : Estimate
+        :func:`~flexarm.identify.frequency_fit`'s (method ``"frequency"``).
+    responses : list of FrequencyResponse
+        One per configuration.
+    data : list of IdentificationData
+    arm : RigidArm
+        The prior link model of the fit.
+    relative_error : dict
+        {group: list} against ``meta["truth"]`` (``stiffness``, ``rotor_inertia``, ``motor_damping``,
+        ``link_damping``, and ``link_inertia_seen``: per configuration and joint against M_jj(q0) of the truth's
+        arm when the data carry it), else empty.
+    timings : dict
+        Seconds of the fit.
+    """
+
+    estimate: Estimate
+    responses: list
+    data: list
+    arm: RigidArm
+    relative_error: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        """JSON-ready: ``route`` ``"frequency"``, ``estimates`` ({"frequency": values and std per group}),
+        ``link_inertia_seen``, ``configurations``, ``relative_error`` (keys ``stiffness``, ``rotor_inertia``, ...
+        when the truth is known), ``settings``, ``timings``."""
+        e = self.estimate
+        out = {"robot": self.arm.name, "joints": list(self.arm.joint_names), "route": "frequency",
+               "samples": int(sum(d.N for d in self.data)), "sample_time": self.data[0].sample_time,
+               "source": [d.meta.get("source") for d in self.data], "estimates": {"frequency": e.as_dict()},
+               "configurations": e.settings["configurations"], "link_inertia_seen": e.settings["link_inertia_seen"],
+               "status": {"frequency": e.settings.get("status", "ok")},
+               "settings": {k: v for k, v in e.settings.items() if k not in ("link_inertia",)},
+               "timings": self.timings}
+        if self.relative_error:
+            out["relative_error"] = self.relative_error
+        return out
+
+    def text(self) -> str:
+        """A plain-text table of the estimates (and the truth of simulated data)."""
+        e = self.estimate
+        truth = self.data[0].meta.get("truth") if self.relative_error else None
+        lines = [f"frequency route, {self.arm.name}: {len(self.data)} configuration(s), "
+                 f"{e.settings['lines']} lines, {e.settings['periods']} periods averaged, weighted residual RMS "
+                 f"{e.settings['residual_rms']:.3g}",
+                 f"{'parameter':14s} {'estimate':>13s} {'std':>11s}" + (f" {'truth':>13s}" if truth else "")]
+        for i, name in enumerate(e.names):
+            row = f"{name:14s} {e.values[i]:13.6g} {e.std[i]:11.3g}"
+            if truth:
+                j = int(name.lstrip("KsJmD")) - 1
+                row += f" {truth[e.groups[i]][j]:13.6g}"
+            lines.append(row)
+        for q, m in zip(e.settings["configurations"], e.settings["link_inertia_seen"], strict=True):
+            lines.append(f"q0 = {np.round(q, 3).tolist()}: link inertia seen M_jj = "
+                         + ", ".join(f"{x:.4g}" for x in m) + " kg m2")
+        return "\n".join(lines)
+
+    def figure(self):
+        """Measured and fitted motor receptance |q2_j/u_j| ω² per joint (joint j's own lines) at each pose."""
+        import matplotlib
+
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+
+        from flexarm.identify.frequency import receptance
+
+        e, n = self.estimate, self.arm.n
+        fig, axes = plt.subplots(n, 1, figsize=(8, 1.8 * n + 1), sharex=True, squeeze=False)
+        for c, fr in enumerate(self.responses):
+            M = np.asarray(e.settings["link_inertia"][c])
+            G = receptance(M, self.arm.gravity_derivative(fr.configuration), e.stiffness, e.rotor_inertia,
+                           e.motor_damping, e.link_damping, fr.frequency, fr.sample_time)
+            for j, ax in enumerate(axes[:, 0]):
+                f, g = fr.diagonal(j)
+                w2 = (2 * np.pi * f) ** 2
+                ax.semilogy(f, np.abs(g) * w2, ".", ms=3, label=f"measured, pose {c + 1}")
+                ax.semilogy(fr.frequency, np.abs(G[:, j, j]) * (2 * np.pi * fr.frequency) ** 2, "-", lw=0.8,
+                            label=f"model G_jj, pose {c + 1}")
+                ax.set_ylabel(f"{self.arm.joint_names[j]}\n|q2/u| ω² [1/kg m2]", fontsize=7)
+        axes[0, 0].legend(fontsize=6, loc="upper left")
+        axes[0, 0].set_title("motor receptance (measured: q2_j/u_j with the others under PD; model: G_jj)")
+        axes[-1, 0].set_xlabel("f [Hz]")
+        fig.tight_layout()
+        return fig
+
+
+def frequency_identify(arm: RigidArm, data, *, inertia: str = "fit",
+                       truth_arm: RigidArm | None = None) -> FrequencyReport:
+    """:func:`~flexarm.identify.frequency_fit` on ``data`` with its report.
+
+    Parameters
+    ----------
+    arm : RigidArm
+        The prior link model (M(q0) start or known, K_g(q0)).
+    data : sequence of IdentificationData
+        The frequency experiments (:func:`~flexarm.identify.run_frequency_experiment`).
+    inertia : "fit" or "given"
+        As :func:`~flexarm.identify.frequency_fit`.
+    truth_arm : RigidArm, optional
+        The true link model of simulated data: adds ``link_inertia_seen`` to the relative errors.
+
+    Returns
+    -------
+    FrequencyReport
+    """
+    import time
+
+    from flexarm.identify.frequency import frequency_fit, frequency_response
+
+    data = list(data)
+    responses = [frequency_response(d) for d in data]
+    t0 = time.perf_counter()
+    est = frequency_fit(data, arm, inertia=inertia, responses=responses)
+    timings = {"frequency": time.perf_counter() - t0}
+    truth = data[0].meta.get("truth")
+    errors = relative_errors(est, truth) if truth else {}
+    if truth and truth_arm is not None:
+        errors["link_inertia_seen"] = [
+            (np.abs(np.asarray(m) - np.diag(truth_arm.M(fr.configuration))) / np.diag(truth_arm.M(fr.configuration))
+             ).tolist() for m, fr in zip(est.settings["link_inertia_seen"], responses, strict=True)]
+    return FrequencyReport(est, responses, data, arm, errors, timings)
+
+
+def simulated_frequency_chain(plant, *, configurations=None, count: int = 2, sample_time: float = 1e-3,
+                              periods: int | None = None, inertia: str = "fit", prior: RigidArm | None = None,
+                              exact: bool = False, seed: int = 0) -> FrequencyReport:
+    """Experiment -> frequency responses -> fit on a simulated plant, motor-side data only.
+
+    Parameters
+    ----------
+    plant : FlexibleJointArm
+        The truth.
+    configurations : (c, n), optional
+        Poses [rad]; default :func:`~flexarm.identify.frequency.default_configurations` (``count`` of them).
+    count : int
+        Number of default poses.
+    sample_time : float
+        T [s].
+    periods : int, optional
+        Multisine periods (the first discarded); default :data:`flexarm.identify.frequency.PERIODS`.
+    inertia : "fit" or "given"
+        As :func:`~flexarm.identify.frequency_fit`.
+    prior : RigidArm, optional
+        The prior link model of the fit; default the plant's own arm (its URDF).
+    exact : bool
+        Ideal sensors and no torque noise.
+    seed : int
+
+    Returns
+    -------
+    FrequencyReport
+    """
+    from flexarm.identify.frequency import PERIODS, default_configurations, run_frequency_experiment
+    from flexarm.sim import Sensors
+
+    Q = default_configurations(plant.arm, count, seed=seed) if configurations is None else configurations
+    kw = {"sensors": Sensors(), "torque_noise": 0.0} if exact else {}
+    data = run_frequency_experiment(plant, Q, periods=PERIODS if periods is None else periods,
+                                    sample_time=sample_time, seed=seed, **kw)
+    return frequency_identify(prior or plant.arm, data, inertia=inertia, truth_arm=plant.arm)
