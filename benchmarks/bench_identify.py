@@ -1,6 +1,9 @@
 """Time of each identification estimator on 60 s of 1 kHz data of a 7-DOF arm (panda with its default drives).
 
-Run: ``.venv/bin/python benchmarks/bench_identify.py [--duration 60] [--robot panda] [--repeat 1]``.
+Run: ``.venv/bin/python benchmarks/bench_identify.py [--duration 60] [--robot panda] [--repeat 1]``, or
+``--route frequency [--configurations 2]`` for the motor-side-only route (:mod:`flexarm.identify.frequency`:
+the multisine experiments at held poses, then :func:`flexarm.identify.frequency_fit` with the link inertia given
+and fitted; per-joint errors of Ks and Jm).
 
 The data set is a simulated experiment (:func:`flexarm.identify.run_experiment`: a random Fourier excitation of 3
 harmonics of 0.2 Hz repeated over the duration, PD + gravity, realistic sensing: 2^17 / 2^20-count encoders,
@@ -28,10 +31,15 @@ def main() -> None:
     ap.add_argument("--robot", default="panda")
     ap.add_argument("--duration", type=float, default=60.0, help="seconds of 1 kHz data")
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--route", choices=("time", "frequency"), default="time")
+    ap.add_argument("--configurations", type=int, default=2, help="frequency route: poses")
     args = ap.parse_args()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         plant = with_drives(flexarm.load(args.robot))
+    if args.route == "frequency":
+        frequency_route(plant, args.configurations)
+        return
     ref = random_excitation(plant.arm, plant=plant, harmonics=3, seed=0, periods=args.duration * 0.2)
     t0 = time.perf_counter()
     data = run_experiment(plant, ref, sample_time=1e-3)
@@ -56,6 +64,25 @@ def main() -> None:
         err = relative_errors(est, truth)
         cells = [f"{max(err[g]):.2e}" if g in err else "-" for g in ("stiffness", "rotor_inertia", "base_parameters")]
         print(f"{name:38s} {np.min(times):9.2f} {cells[0]:>11s} {cells[1]:>11s} {cells[2]:>13s}")
+
+
+def frequency_route(plant, count: int) -> None:
+    """Time and errors of the frequency route (realistic sensing, default multisine) on ``count`` poses."""
+    from flexarm.identify import frequency_fit, frequency_response, run_frequency_experiment
+    from flexarm.identify.frequency import default_configurations
+
+    t0 = time.perf_counter()
+    data = run_frequency_experiment(plant, default_configurations(plant.arm, count))
+    responses = [frequency_response(d) for d in data]
+    print(f"{plant.arm.name}: n = {plant.n}, {count} poses x {data[0].duration:.0f} s at 1 kHz simulated in "
+          f"{time.perf_counter() - t0:.1f} s; {sum(len(r.frequency) for r in responses)} lines")
+    for inertia in ("given", "fit"):
+        t0 = time.perf_counter()
+        est = frequency_fit(data, plant.arm, inertia=inertia, responses=responses)
+        dt = time.perf_counter() - t0
+        err = relative_errors(est, data[0].meta["truth"])
+        print(f"inertia={inertia:5s} {dt:7.2f} s  Ks err " + " ".join(f"{x:.1e}" for x in err["stiffness"])
+              + "  Jm err " + " ".join(f"{x:.1e}" for x in err["rotor_inertia"]))
 
 
 if __name__ == "__main__":

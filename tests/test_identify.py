@@ -389,3 +389,45 @@ def test_physical_solve_is_a_projection_closer_to_the_truth(scara):
     assert dist_ph <= dist_ls * (1 + 1e-6), (dist_ph, dist_ls)  # seen 0.377 against 0.388
     v_ls, v_ph = residuals(ls, v, scara.arm)["relative"], residuals(ph, v, scara.arm)["relative"]
     assert v_ph <= v_ls, (v_ph, v_ls)  # seen 0.0529 against 0.0690
+
+
+@pytest.mark.parametrize("robot", ["scara2", "ur5"])
+def test_write_urdf_round_trip(tmp_path, robot, scara, scara_exact):
+    """The identified inertials written into the URDF reload as the same dynamic parameters: the SCARA's
+    physically consistent estimate, the UR5 (fixed tool links merged into the last bodies) with every body's
+    mass, centre of mass and inertia perturbed physically."""
+    import pinocchio as pin
+
+    from flexarm.identify.writeback import write_urdf
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        arm = scara.arm if robot == "scara2" else flexarm.load("ur5")
+    if robot == "scara2":
+        est = physical_ls(scara_exact, arm)
+        pi = est.pi
+    else:
+        rng = np.random.default_rng(0)
+        pi = np.concatenate([pin.Inertia(I.mass * (1 + 0.1 * rng.uniform(-1, 1)),
+                                         I.lever + 0.01 * rng.uniform(-1, 1, 3),
+                                         I.inertia * (1 + 0.1 * rng.uniform(-1, 1))).toDynamicParameters()
+                             for I in list(arm.model.inertias)[1:]])
+        est = pi
+    path = write_urdf(arm, est, tmp_path / f"{robot}_identified.urdf")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        back = flexarm.load(path, check_meshes=False)
+    assert back.joint_names == arm.joint_names
+    np.testing.assert_allclose(back.pi, pi, rtol=0, atol=1e-14 * np.abs(pi).max())
+    ref = arm.with_dynamic_parameters(pi)
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        q, v = rng.uniform(-2, 2, arm.n), rng.standard_normal(arm.n)
+        np.testing.assert_allclose(back.M(q), ref.M(q), rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(back.nle(q, v), ref.nle(q, v), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(back.base_parameters().project(back.pi), ref.base_parameters().project(pi),
+                               rtol=1e-10, atol=1e-12)
+    bad = pi.copy()
+    bad[0] = -1.0
+    with pytest.raises(ConfigError, match="not physically consistent"):
+        write_urdf(arm, bad, tmp_path / "bad.urdf")

@@ -14,6 +14,7 @@ Design -> experiment -> estimate -> validate:
                                    :func:`run_frequency_experiment` (multisine torques at held poses),
                                    :func:`frequency_response` (indirect closed-loop spectra),
                                    :func:`frequency_fit` (Ks, Jm, Dm, D, M(q0) of the linearised model)
+:mod:`.writeback`                  :func:`write_urdf`: the identified inertials into the source URDF
 :mod:`.estimators`                 :func:`flexible_ls` (IDIM-LS/WLS of Ks, π_b, D, Jm, Dm, Coulomb),
                                    :func:`physical_ls` (pseudo-inertias ⪰ 0, cvxpy), :func:`link_ls`,
                                    :func:`drive_ls`, :func:`residuals`, :func:`relative_errors`
@@ -54,6 +55,7 @@ from flexarm.identify.frequency import (
     receptance,
     run_frequency_experiment,
 )
+from flexarm.identify.writeback import write_urdf
 
 __all__ = [
     "Estimate",
@@ -87,4 +89,5 @@ __all__ = [
     "run_experiment",
     "run_frequency_experiment",
     "truth",
+    "write_urdf",
 ]

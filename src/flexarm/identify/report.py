@@ -285,7 +285,8 @@ class FrequencyReport:
         return "\n".join(lines)
 
     def figure(self):
-        """Measured and fitted motor receptance |q2_j/u_j| ω² per joint (joint j's own lines) at each pose."""
+        """Measured and fitted motor receptance q2_j/u_j ω² per joint at joint j's own lines and each pose: the
+        measured ratio (the other joints under their PD) against the model's (G_d U)_j / U_j at the measured U."""
         import matplotlib
 
         matplotlib.use("Agg", force=False)
@@ -299,15 +300,17 @@ class FrequencyReport:
             M = np.asarray(e.settings["link_inertia"][c])
             G = receptance(M, self.arm.gravity_derivative(fr.configuration), e.stiffness, e.rotor_inertia,
                            e.motor_damping, e.link_damping, fr.frequency, fr.sample_time)
+            pred = np.einsum("lij,lj->li", G, fr.U)
             for j, ax in enumerate(axes[:, 0]):
-                f, g = fr.diagonal(j)
-                w2 = (2 * np.pi * f) ** 2
-                ax.semilogy(f, np.abs(g) * w2, ".", ms=3, label=f"measured, pose {c + 1}")
-                ax.semilogy(fr.frequency, np.abs(G[:, j, j]) * (2 * np.pi * fr.frequency) ** 2, "-", lw=0.8,
-                            label=f"model G_jj, pose {c + 1}")
-                ax.set_ylabel(f"{self.arm.joint_names[j]}\n|q2/u| ω² [1/kg m2]", fontsize=7)
+                m = fr.joint == j
+                w2 = (2 * np.pi * fr.frequency[m]) ** 2
+                line, = ax.semilogy(fr.frequency[m], np.abs(fr.Q2[m, j] / fr.U[m, j]) * w2, ".", ms=3,
+                                    label=f"measured, pose {c + 1}")
+                ax.semilogy(fr.frequency[m], np.abs(pred[m, j] / fr.U[m, j]) * w2, "-", lw=0.8,
+                            color=line.get_color(), label=f"fitted model, pose {c + 1}")
+                ax.set_ylabel(f"{self.arm.joint_names[j]}\n|q2/u| ω² [1/(kg m2)]", fontsize=7)
         axes[0, 0].legend(fontsize=6, loc="upper left")
-        axes[0, 0].set_title("motor receptance (measured: q2_j/u_j with the others under PD; model: G_jj)")
+        axes[0, 0].set_title("motor receptance at each joint's lines (the other joints under PD)")
         axes[-1, 0].set_xlabel("f [Hz]")
         fig.tight_layout()
         return fig
