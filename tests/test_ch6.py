@@ -383,3 +383,119 @@ def test_thesis_claims(case_rows):
     for c in (1, 2, 3):
         ratio = np.array(case_rows[(c, "motor")]["max_link_error_deg"]) / case_rows[(c, "link")]["max_link_error_deg"]
         assert np.all((ratio > 1.4) & (ratio < 2.3))
+
+
+# ----------------------------------------------------------------------------- default constructions (#16)
+def _drives_and_move(arm):
+    """The arm with catalogue drives and the rest-to-rest move of the any-URDF acceptance (neutral pose
+    pulled inside the limits, ±0.3 rad alternating, nonic, 1 s)."""
+    import warnings
+
+    from flexarm.flexjoint import with_drives
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the URDF damping dropped, with its notice
+        plant = with_drives(arm)
+    lo, hi = arm.position_limits
+    lo, hi = np.where(np.isfinite(lo), lo, -math.pi), np.where(np.isfinite(hi), hi, math.pi)
+    q0 = np.where(hi - lo > 0.7, np.clip(arm.neutral(), lo + 0.35, hi - 0.35), 0.5 * (lo + hi))
+    q1 = np.clip(q0 + 0.3 * np.where(np.arange(arm.n) % 2 == 0, 1.0, -1.0), lo + 0.05, hi - 0.05)
+    return plant, rest_to_rest(q0, q1, 1.0, order=9)
+
+
+def _inertia_range(plant, ref):
+    from flexarm.control.defaults import reference_configurations
+
+    qs = reference_configurations(ref)
+    Ms = [plant.arm.M(q) for q in qs]
+    diag = np.array([np.diag(m) for m in Ms])
+    kappa = np.max([np.abs(np.diag(plant.arm.gravity_derivative(q))) for q in qs], axis=0)
+    return diag.min(axis=0), diag.max(axis=0), 1.0 / np.max([np.diag(np.linalg.inv(m)) for m in Ms], axis=0), kappa
+
+
+def test_rigid_default_places_its_poles_inside_the_sampled_bound_of_a_light_wrist(get_arm):
+    """UR10 with catalogue drives at 2 ms (wrist_3: link 0.5 g m² on a 30 g m² rotor, its spring mode at
+    5.6 krad/s above Nyquist). The print's tied weights (K = ω, R⁻¹ = J ω) at joint_design's link-feedback
+    limit give the wrist a velocity gain far below the drive's damping Dm: the damping compensation at the
+    link velocity then feeds the aliased spring mode and the joint alone is unstable. The default's poles,
+    placed per joint on the sampled one-joint model: every joint alone inside the check's margin, for
+    every inertia it shows along the reference and either sign of the gravity stiffness; k_v = J K + R⁻¹
+    inside the Routh bound J Dm/Jm; the slow pole K alone decays inside the margin; a retune scales K and
+    R⁻¹ together (K/p kept, so the slow pole stays the same fraction of the bandwidth)."""
+    from flexarm.analysis.pre_run import default_margin
+    from flexarm.control.defaults import joint_design
+    from flexarm.control.hinf import rigid_link_gains, rigid_link_radius, rigid_weights
+
+    T = 0.002
+    plant, ref = _drives_and_move(get_arm("ur10"))
+    limit = 1.0 - default_margin(ref, T)
+    Jm, Ks, Dm = plant.rotor_inertia, plant.stiffness, plant.motor_damping
+    M_min, M_max, M_app, kappa = _inertia_range(plant, ref)
+    d = joint_design(plant, sample_time=T, reference=ref, flexible_aware=False, link_feedback=True)
+
+    def worst(i, K, rinv):
+        return max(rigid_link_radius(M, Jm[i], Ks[i], Dm[i], k, K, rinv, T)
+                   for M in (M_min[i], M_max[i], M_app[i]) for k in (kappa[i], -kappa[i]))
+
+    R, Q = rigid_weights(d)  # the print's tied weights: K = √(β1/β2) = ω, R⁻¹ = J ω
+    wrist = plant.arm.joint_names.index("wrist_3_joint")
+    tied_K, tied_rinv = np.sqrt(Q[:plant.n] / Q[plant.n:]), 1.0 / R
+    assert worst(wrist, tied_K[wrist], tied_rinv[wrist]) > 1.0
+
+    K, rinv = rigid_link_gains(plant, d, ref)
+    for i in range(plant.n):
+        assert worst(i, K[i], rinv[i]) < limit, plant.arm.joint_names[i]
+        for M in (M_min[i], M_max[i], M_app[i]):
+            assert (M + Jm[i]) * K[i] + rinv[i] < Dm[i] * (M + Jm[i]) / Jm[i]
+        assert math.exp(-K[i] * T) < limit and K[i] <= rinv[i] / d.inertia[i] * (1 + 1e-12)
+
+    law = RigidH2.default(plant, sample_time=T, reference=ref)
+    assert law.link.K.diagonal() == pytest.approx(K, rel=1e-9)
+    assert law.design.Rinv.diagonal() == pytest.approx(rinv, rel=1e-9)
+    slow = RigidHinf.default(plant, sample_time=T, reference=ref, bandwidth=0.6 * law.default_design.bandwidth)
+    assert slow.link.K.diagonal() == pytest.approx(0.6 * K, rel=1e-9)
+    assert slow.design.Rinv.diagonal() == pytest.approx(0.6 * rinv, rel=1e-9)
+
+
+def test_flexible_default_compensates_the_gravity_stiffness_its_motor_loop_cannot_hold():
+    """Kinova Gen3 + 2F-85 with catalogue drives at 2 ms, gen3_joint_2: link 2.7 kg m² on a 0.019 kg m² rotor,
+    gravity stiffness κ = 36 N m/rad. (6.4.13)'s motor PD is (over)damped, P K ≤ K_v²/(4 (Jm + M)), and
+    sampled K_v T/Jm < 2: its stiffness stays below κ, so with G0 at q1d only (as printed) no motor gain keeps
+    the joint alone stable. With G0(q1d + e_m) - G0(q1d) (``gravity="estimate"``, the default) the joint
+    alone is inside the check's margin; the term is exactly that difference of the model's gravity."""
+    import warnings
+
+    import flexarm as fa
+    from flexarm.analysis.pre_run import default_margin
+    from flexarm.control.defaults import joint_design
+    from flexarm.control.hinf import joint_loop_radius, motor_only_gains
+
+    T = 0.002
+    path = __import__("pathlib").Path(__file__).parent / "robots" / "kinova_gen3_2f85" / "gen3_2f85.urdf"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # meshes not vendored, gripper mimic joints locked
+        arm = fa.load(str(path), check_meshes=False)
+    plant, ref = _drives_and_move(arm)
+    limit = 1.0 - default_margin(ref, T)
+    i = arm.joint_names.index("gen3_joint_2")
+    _, M_max, _, kappa = _inertia_range(plant, ref)
+    M, Jm, Ks, Dm = M_max[i], plant.rotor_inertia[i], plant.stiffness[i], plant.motor_damping[i]
+    assert (2 * Jm / T) ** 2 / (4 * (M + Jm)) < kappa[i]  # the largest stiffness b < 2 allows is below κ
+
+    d = joint_design(plant, sample_time=T, reference=ref, flexible_aware=True)
+    K, P = motor_only_gains(plant, d, ref, gravity="reference")
+    assert joint_loop_radius(M, Jm, Ks, Dm, kappa[i], K[i], P[i], T) > 1.0  # the best gain of the search
+    K, P = motor_only_gains(plant, d, ref, gravity="estimate")
+    assert max(joint_loop_radius(M, Jm, Ks, Dm, k, K[i], P[i], T, gravity_compensated=True)
+               for k in (kappa[i], -kappa[i])) < limit
+
+    law = FlexibleHinf.default(plant, sample_time=T, reference=ref)
+    assert law.gravity == "estimate" and law.kp[i] == pytest.approx(P[i] - M * K[i], rel=1e-9)
+    printed = FlexibleHinf(plant, law.design, kp=law.kp, feedback="motor")
+    r = ref(0.4)
+    q2d = law.motor_reference(r)[0]
+    e_m = np.linspace(-0.01, 0.01, arm.n)
+    y = Measurement(0.4, {"q2": q2d.q + e_m, "v2": q2d.dq}, source="test")
+    assert law(0.4, y, r) - printed(0.4, y, r) == pytest.approx(arm.G(r.q + e_m) - arm.G(r.q), rel=1e-12, abs=1e-12)
+    with pytest.raises(ConfigError, match="gravity"):
+        FlexibleHinf(plant, law.design, kp=law.kp, gravity="link")

@@ -58,6 +58,8 @@ from flexarm.flexjoint.model import FlexibleJointArm
 from flexarm.signals import Measurement
 
 ROBUST_FORMS = ("boundary", "sign", "none")
+#: Where :class:`FlexibleHinf` evaluates G0: along the reference only (as printed) or also at its link estimate.
+GRAVITY_FORMS = ("reference", "estimate")
 
 
 def _check_design(design, n: int) -> HinfDesign:
@@ -100,14 +102,156 @@ def rigid_weights(design) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _rigid_default(model, sample_time, reference, bandwidth, gamma_factor):
+    """(JointDesign, HinfDesign) of the rigid laws' default: :func:`rigid_link_gains` on a
+    FlexibleJointArm (``omega`` = the s-loop rate R⁻¹_i/J_i, the knob ``bandwidth`` scales K and R⁻¹
+    together), the ζ = 1 weights of :func:`rigid_weights` on a RigidArm."""
+    from dataclasses import replace
+
     from flexarm.control.defaults import joint_design
     from flexarm.control.hinf_design import hinf_design
 
     d = joint_design(model, sample_time=sample_time, reference=reference, bandwidth=bandwidth,
                      flexible_aware=False, link_feedback=True)
-    R, Q = rigid_weights(d)
+    if isinstance(model, FlexibleJointArm):
+        K, rinv = rigid_link_gains(model, d, reference)
+        rate = rinv / d.inertia
+        derived = float(rate.max())
+        if bandwidth is not None:
+            r = float(bandwidth) / derived
+            K, rinv, rate = r * K, r * rinv, r * rate
+        d = replace(d, omega=rate, derived=derived)
+        R, Q = 1.0 / rinv, np.concatenate([K**2 * rinv, rinv])
+    else:
+        R, Q = rigid_weights(d)
     gamma = math.inf if gamma_factor is None else gamma_factor * math.sqrt(R.max())
     return d, hinf_design(gamma, np.diag(R), np.diag(Q))
+
+
+#: s-loop rates p_i = R⁻¹_i / J_i [rad/s] searched by :func:`rigid_link_gains` (geometric).
+RIGID_RATE_RANGE = (0.5, 60.0)
+RIGID_RATE_POINTS = 40
+#: Ratios c = K_i / p_i searched by :func:`rigid_link_gains` (c = 1: both rigid poles at -p_i, ζ = 1).
+RIGID_RATIO_GRID = (0.02, 0.05, 0.1, 0.15, 0.2, 0.3, 0.5, 0.7, 1.0)
+
+
+def rigid_link_radius(M, Jm, Ks, Dm, kappa, K, rinv, T, *, link_damping=0.0):
+    """Spectral radius of one joint's one-period map (:func:`joint_loop_map`) under the rigid laws'
+    default structure (6.2.12)/(6.3.12) at the measured state, (6.2.19)/(6.3.19) with diagonal weights.
+
+    On one joint with inertia J = M + Jm the law reads τ = -J K ė - R⁻¹ (ė + K e) + (D + Dm) q̇1 + G(q1):
+    a link PD of velocity gain k_v = J K + R⁻¹ and stiffness k_p = R⁻¹ K (rigid poles -K and -R⁻¹/J), the
+    damping compensated at the *link* velocity and the gravity at the link angle (its stiffness κ cancels
+    the plant's, statically exact). Held over T on the motor of the flexible joint (link M on Ks, rotor Jm,
+    Dm, link damping D): u = -(k_p + κ) q1 - (k_v - D - Dm) q̇1.
+
+    Parameters
+    ----------
+    M, Jm : float
+        Link inertia M_ii and rotor inertia Jm_i [kg m²]; the law's J = M + Jm.
+    Ks : float
+        Joint stiffness [N m/rad].
+    Dm : float
+        Motor damping [N m s/rad].
+    kappa : float
+        Gravity stiffness κ [N m/rad] (> 0 destabilising), compensated by the law.
+    K : float or array
+        Sliding-surface slope [rad/s] (the slow pole).
+    rinv : float or array, same shape as K
+        R⁻¹ [N m s/rad] (s-loop pole R⁻¹/J).
+    T : float
+        Sample time [s].
+    link_damping : float
+        Link damping D [N m s/rad].
+
+    Returns
+    -------
+    float or array
+        The spectral radius (one per (K, R⁻¹) pair)."""
+    Phi, Gam = joint_loop_map(M, Jm, Ks, Dm, kappa, T, link_damping=link_damping)
+    K, rinv = np.broadcast_arrays(np.asarray(K, dtype=float), np.asarray(rinv, dtype=float))
+    F = np.zeros((*K.shape, 4))
+    F[..., 0] = rinv * K + kappa
+    F[..., 1] = (M + Jm) * K + rinv - link_damping - Dm
+    closed = Phi - Gam[:, None] * F[..., None, :]
+    rho = np.abs(np.linalg.eigvals(closed)).max(axis=-1)
+    return float(rho) if rho.ndim == 0 else rho
+
+
+def rigid_link_gains(model: FlexibleJointArm, design, reference) -> tuple[np.ndarray, np.ndarray]:
+    """(K, R⁻¹) (n,) of the rigid laws' default on a flexible-joint model, joint by joint.
+
+    The rigid laws feed the *link* motion back, through the spring, to the motor. Derivation (one joint,
+    :func:`rigid_link_radius`; link damping D = 0 for brevity): with the law's damping compensation the
+    loop's characteristic polynomial is
+
+        M Jm s⁴ + M Dm s³ + Ks (M + Jm) s² + Ks k_v s + Ks k_p,     k_v = J K + R⁻¹, k_p = R⁻¹ K,
+
+    and Routh's a3 a2 > a4 a1 gives k_v < Dm (M + Jm)/Jm (generally k_v < J (Dm/Jm + D/M)): the rigid
+    poles' sum k_v/J = K + R⁻¹/J stays below the drive's Dm/Jm (2 ζ_m √(Ks/Jm) for catalogue drives,
+    20-40 rad/s), the same on a heavy shoulder and a light wrist. The weights of the print tie the poles
+    (:func:`rigid_weights`, K = ω, R⁻¹ = J ω: k_p = k_v²/(4J)) and :func:`flexarm.control.defaults.joint_design`'s
+    link-feedback limit scales them with M/Jm: a wrist link of 0.5 g cm² on a 300 g cm² rotor got ω = 0.1
+    rad/s, a slow pole below the check's margin (1/(10 t_f)), and every retune made it slower.
+
+    Here the two poles are placed apart per joint, on the sampled model: over s-loop rates p = R⁻¹/J
+    (:data:`RIGID_RATE_RANGE`, geometric) and ratios c = K/p (:data:`RIGID_RATIO_GRID`, K the slow pole
+    e ← -K e on the surface s = 0), among the pairs inside the Routh bound for every inertia the joint shows
+    along the reference (M ∈ {min M_ii, max M_ii, the apparent 1/max (M⁻¹)_ii}, the law's J = M + Jm),
+    the pair with the smallest worst one-period radius (:func:`rigid_link_radius`, gravity stiffness ±κ_i,
+    κ_i = max |∂G_ii/∂q_i| along the reference) wins. The sampled radius weighs the slow pole (e^{-K T})
+    against the spring mode the link-velocity feedback drives (it aliases above Nyquist on light wrists:
+    their window of k_v sits just below the Routh bound).
+
+    Parameters
+    ----------
+    model : FlexibleJointArm
+        The model the law is designed from (M(q), Jm, Ks, Dm, D, G).
+    design : JointDesign
+        :func:`flexarm.control.defaults.joint_design` (``link_feedback=True``): J_i, M_ii, T.
+    reference : Reference
+        The inertias and gravity stiffnesses are taken along it.
+
+    Returns
+    -------
+    (K [rad/s], R⁻¹ [N m s/rad]) : ((n,), (n,))
+
+    Raises
+    ------
+    ConfigError
+        A joint with no pair inside the Routh bound whose sampled one-joint loop is stable.
+    """
+    from flexarm.control.defaults import reference_configurations
+
+    arm = model.arm
+    qs = reference_configurations(reference)
+    Ms = [arm.M(q) for q in qs]
+    inertias = np.array([np.diag(m) for m in Ms])
+    M_app = 1.0 / np.max([np.diag(np.linalg.inv(m)) for m in Ms], axis=0)
+    kappa = np.max([np.abs(np.diag(arm.gravity_derivative(q))) for q in qs], axis=0)
+    Jm, Ks = np.asarray(model.rotor_inertia, dtype=float), np.asarray(model.stiffness, dtype=float)
+    Dm, D = np.asarray(model.motor_damping, dtype=float), np.asarray(model.link_damping, dtype=float)
+    T = design.sample_time
+    p, c = np.meshgrid(np.geomspace(*RIGID_RATE_RANGE, RIGID_RATE_POINTS), np.asarray(RIGID_RATIO_GRID),
+                       indexing="ij")
+    K, rinv = np.empty(model.n), np.empty(model.n)
+    for i in range(model.n):
+        Kc, Rc = c * p, design.inertia[i] * p
+        worst = np.zeros(p.shape)
+        for M in {float(inertias[:, i].min()), float(inertias[:, i].max()), float(M_app[i])}:
+            M = max(M, 1e-9 * float(Jm[i]))
+            routh = (M + Jm[i]) * (Dm[i] / Jm[i] + D[i] / M)
+            worst = np.where((M + Jm[i]) * Kc + Rc < routh, worst, np.inf)
+            for k in (kappa[i], -kappa[i]):
+                worst = np.maximum(worst, rigid_link_radius(M, Jm[i], Ks[i], Dm[i], k, Kc, Rc, T,
+                                                            link_damping=D[i]))
+        j = np.unravel_index(int(np.argmin(worst)), worst.shape)
+        if not worst[j] < 1.0:
+            raise ConfigError(f"rigid_link_gains: no link-feedback gains keep joint {arm.joint_names[i]!r} alone "
+                              f"stable at T = {T * 1e3:.4g} ms inside the Routh bound (its drive: M = "
+                              f"{inertias[:, i].max():.4g}, Jm = {Jm[i]:.4g} kg m², Ks = {Ks[i]:.4g} N m/rad, Dm = "
+                              f"{Dm[i]:.4g} N m s/rad); use a law that measures the motors")
+        K[i], rinv[i] = Kc[j], Rc[j]
+    return K, rinv
 
 
 #: γ of the default H∞ designs, as a multiple of the smallest attainable √λmax(R).
@@ -149,11 +293,19 @@ class RigidHinf(Law):
 
     @classmethod
     def default(cls, model, *, sample_time: float, reference, bandwidth: float | None = None) -> RigidHinf:
-        """H∞ law (6.3.12) + (6.3.19) designed from the model: weights of :func:`rigid_weights` (both error
-        poles at -ω_i, ω_i from :func:`flexarm.control.defaults.joint_design` with J_i = max M_ii + Jm_i, below
-        the sampling limit, 0.3 × the locked-rotor frequency and the Routh limit of link-only feedback
-        through a damped spring: the law ignores the flexibility), γ =
-        :data:`GAMMA_FACTOR` √λmax(R). Structural choice: the nominal part at the measured state
+        """H∞ law (6.3.12) + (6.3.19) designed from the model, γ = :data:`GAMMA_FACTOR` √λmax(R).
+
+        Weights: diagonal R and Q = diag(β1, β2) with K_i = √(β1,i/β2,i) and R⁻¹_i = β2,i (see
+        :func:`rigid_weights`: τ2 = -R⁻¹ s for any γ). On a FlexibleJointArm the law feeds the link motion
+        back through the springs, and the two rigid poles -K_i, -R⁻¹_i/J_i (J_i = max M_ii + Jm_i) are
+        placed apart per joint on the sampled one-joint model by :func:`rigid_link_gains` (inside the Routh
+        bound of link-only feedback through the damped spring, k_v = J K + R⁻¹ < J Dm/Jm, and the
+        smallest one-period radius), not tied as in the print (K = ω, R⁻¹ = J ω), which leaves a light wrist
+        a pole below the check's margin. On a RigidArm: :func:`rigid_weights` with
+        :func:`flexarm.control.defaults.joint_design`'s ω_i (both poles at -ω_i). ``bandwidth`` (the retune
+        knob of :func:`flexarm.analysis.checked_law`) is the fastest joint's R⁻¹_i/J_i; it scales K and R⁻¹
+        together, so each joint's slow pole stays the same fraction of it. Structural choice: the nominal
+        part at the measured state
         (``evaluate_at="measured"``): evaluated along the reference it leaves the gravity's stiffness ∂G/∂q
         uncompensated, which the bandwidth that link-only feedback through the spring allows cannot hold
         (the panda's joint 2 at 2 ms: no stable setting).
@@ -166,7 +318,7 @@ class RigidHinf(Law):
             T [s].
         reference : Reference
         bandwidth : float, optional
-            The fastest joint's bandwidth [rad/s]; None: derived.
+            The fastest joint's s-loop rate R⁻¹_i/J_i [rad/s]; None: derived.
         """
         from flexarm.control.defaults import attach
 
@@ -253,17 +405,27 @@ class FlexibleHinf(Law):
         Form of the robust terms (boundary layer, literal discontinuous switch, none).
     boundary : float or (n,)
         Boundary-layer width φ on s_m [rad/s] for ``robust="boundary"``.
+    gravity : "reference" or "estimate"
+        Where G0 enters: "reference", as printed, only in τ_ff of (6.4.3) at q1d; "estimate" adds
+        G0(q̂1) - G0(q1d) to u, q̂1 = q1d + ε1 the law's own link estimate (q1 for (6.4.6), q1d + e_m for
+        (6.4.13): the motor error stands for the link error, as in W ε). Linearised, the added term is
+        ∂G0/∂q (q̂1 - q1d): it cancels the gravity's stiffness that the feedforward leaves to the feedback
+        (the motor-side gravity compensation of elastic-joint PD control; at rest q1 → q1d to first order
+        in ∂G/∂q / Ks). :meth:`default` uses "estimate".
     """
 
     #: What the default construction (``feedback="motor"``, (6.4.13)) measures; an instance sets its own.
     measures = frozenset({"q2", "v2"})
 
     def __init__(self, model: FlexibleJointArm, design: HinfDesign, *, kp, feedback: str = "link", bounds=None,
-                 robust: str = "boundary", boundary=0.05):
+                 robust: str = "boundary", boundary=0.05, gravity: str = "reference"):
         if not isinstance(model, FlexibleJointArm):
             raise ConfigError(f"model must be a FlexibleJointArm, got {type(model).__name__}")
         if feedback not in ("link", "motor"):
             raise ConfigError(f"feedback must be 'link' or 'motor', got {feedback!r}")
+        if gravity not in GRAVITY_FORMS:
+            raise ConfigError(f"gravity must be one of {GRAVITY_FORMS}, got {gravity!r}")
+        self.gravity = gravity
         if robust not in ROBUST_FORMS:
             raise ConfigError(f"robust must be one of {ROBUST_FORMS}, got {robust!r}")
         self.model, self.n = model, model.n
@@ -293,10 +455,15 @@ class FlexibleHinf(Law):
         Sampled, K_v acts at high frequency on the rotor alone (b = K_v T / Jm < 2 with a zero-order hold),
         while the stiffness must exceed the gravity's |∂G_ii/∂q_i| that (6.4.3) leaves uncompensated (G0 at
         q1d only). A heavy link on a light rotor (the panda's joint 2: M = 3.1, Jm = 0.057 kg m² at 2 ms)
-        leaves a narrow window, which a continuous margin (kp_rule) or a motor-loop rate without M_ii misses.
-        :func:`motor_only_gains` therefore picks (K_i, P_i) per joint on the sampled model of the joint
-        itself (link M_ii, rotor Jm_i, spring Ks_i, damping Dm_i, gravity stiffness κ_i along the reference,
-        T): the pair with the smallest spectral radius of its one-period map.
+        leaves a narrow window, which a continuous margin (kp_rule) or a motor-loop rate without M_ii misses,
+        and none at all when K_v = 2 Jm/T cannot give the stiffness: the Kinova Gen3's joint 2 (M = 2.7,
+        Jm = 0.019 kg m², κ = 36 N m/rad at 2 ms: (2 Jm/T)²/(4 J) = 34 N m/rad). The default therefore
+        evaluates G0 also at the law's link estimate (``gravity="estimate"``: u += G0(q1d + e_m) - G0(q1d),
+        whose linearisation ∂G0/∂q e_m cancels the stiffness (6.4.3) leaves to the feedback; departure from
+        the print, which has G0(q1d) only), and :func:`motor_only_gains` picks (K_i, P_i) per joint on the
+        sampled model of the joint itself (link M_ii, rotor Jm_i, spring Ks_i, damping Dm_i, gravity
+        stiffness ±κ_i along the reference, compensated, T): the pair with the smallest spectral radius of its
+        one-period map.
 
         * link design: :func:`rigid_weights` on the *link* inertia with ω_i = K_i (R⁻¹_i = M_ii K_i, as W uses
           M0 of the links), γ = :data:`GAMMA_FACTOR` √λmax(R); K_p,i = P_i - R⁻¹_i (> 0);
@@ -330,7 +497,7 @@ class FlexibleHinf(Law):
             raise ConfigError(f"model must be a FlexibleJointArm, got {type(model).__name__}")
         if feedback == "motor":
             d = joint_design(model, sample_time=sample_time, reference=reference, flexible_aware=True)
-            K, P = motor_only_gains(model, d, reference)
+            K, P = motor_only_gains(model, d, reference, gravity="estimate")
             if bandwidth is not None:
                 if not (isinstance(bandwidth, (int, float, np.floating)) and np.isfinite(bandwidth) and bandwidth > 0):
                     raise ConfigError(f"bandwidth must be a finite number > 0 [rad/s], got {bandwidth!r}")
@@ -340,7 +507,7 @@ class FlexibleHinf(Law):
             R, Q = rigid_weights(link)
             design = hinf_design(GAMMA_FACTOR * math.sqrt(R.max()), np.diag(R), np.diag(Q))
             kp = P - d.link_inertia * K
-            return attach(cls(model, design, kp=kp, feedback=feedback), replace(d, omega=K))
+            return attach(cls(model, design, kp=kp, feedback=feedback, gravity="estimate"), replace(d, omega=K))
         d = joint_design(model, sample_time=sample_time, reference=reference, bandwidth=bandwidth,
                          flexible_aware=True)
         link = replace(d, inertia=d.link_inertia)
@@ -387,6 +554,8 @@ class FlexibleHinf(Law):
         We = self.link.W(M0, C0, e, de)
         t = self.robust_terms(s_m, ddq_rm, dq_rm, mt.q - ref.q)
         u = m.rotor_inertia * ddq_rm + m.motor_damping * dq_rm + tau - self.kp * s_m - We - t
+        if self.gravity == "estimate":
+            u = u + m.arm.G(ref.q + e) - m.arm.G(ref.q)
         self._last = {"q2d": mt.q, "s_m": s_m, "t_robust": t}
         return u
 
@@ -406,15 +575,16 @@ MOTOR_K_POINTS = 24
 MOTOR_K_SPAN = 1e-2
 
 
-def joint_loop_map(M, Jm, Ks, Dm, kappa, T) -> tuple[np.ndarray, np.ndarray]:
+def joint_loop_map(M, Jm, Ks, Dm, kappa, T, *, link_damping=0.0) -> tuple[np.ndarray, np.ndarray]:
     """(Φ (4, 4), Γ (4,)) of one joint's free motion over one period with a zero-order hold on its motor.
 
     The joint alone, state (q1, q̇1, q2, q̇2): link M on a spring Ks to a rotor Jm (damping Dm), the
-    gravity's linearised stiffness κ destabilising the link (M q̈1 = Ks (q2 - q1) + κ q1)."""
+    gravity's linearised stiffness κ destabilising the link (M q̈1 = Ks (q2 - q1) + κ q1 - D q̇1, D the
+    link damping)."""
     from scipy.linalg import expm
 
     A = np.array([[0.0, 1.0, 0.0, 0.0],
-                  [(kappa - Ks) / M, 0.0, Ks / M, 0.0],
+                  [(kappa - Ks) / M, -link_damping / M, Ks / M, 0.0],
                   [0.0, 0.0, 0.0, 1.0],
                   [Ks / Jm, 0.0, -Ks / Jm, -Dm / Jm]])
     Bm = np.array([0.0, 0.0, 0.0, 1.0 / Jm])
@@ -422,21 +592,47 @@ def joint_loop_map(M, Jm, Ks, Dm, kappa, T) -> tuple[np.ndarray, np.ndarray]:
     return E[:4, :4], E[:4, 4]
 
 
-def joint_loop_radius(M, Jm, Ks, Dm, kappa, K, P, T):
+def joint_loop_radius(M, Jm, Ks, Dm, kappa, K, P, T, *, gravity_compensated=False):
     """Spectral radius of one joint's one-period map (:func:`joint_loop_map`) under (6.4.13):
     u = -((Jm + M) K + P) q̇2 - (P + Dm) K q2 held over T (the law's feedback on e_m, its Dm q̇_rm term
-    included). K, P may be arrays of one shape (one radius each)."""
+    included); with ``gravity_compensated`` (``gravity="estimate"`` of :class:`FlexibleHinf`) also
+    -κ q2, the linearised G0(q1d + e_m) - G0(q1d).
+
+    Parameters
+    ----------
+    M, Jm : float
+        Link inertia M_ii and rotor inertia Jm_i [kg m²].
+    Ks : float
+        Joint stiffness [N m/rad].
+    Dm : float
+        Motor damping [N m s/rad].
+    kappa : float
+        Gravity stiffness κ [N m/rad] (> 0 destabilising).
+    K : float or array
+        Sliding-surface slope [rad/s].
+    P : float or array, same shape as K
+        R⁻¹ + K_p [N m s/rad].
+    T : float
+        Sample time [s].
+    gravity_compensated : bool
+        The law compensates κ at its link estimate (``gravity="estimate"``).
+
+    Returns
+    -------
+    float or array
+        The spectral radius (one per (K, P) pair)."""
     Phi, Gam = joint_loop_map(M, Jm, Ks, Dm, kappa, T)
     K, P = np.broadcast_arrays(np.asarray(K, dtype=float), np.asarray(P, dtype=float))
     F = np.zeros((*K.shape, 4))
-    F[..., 2] = (P + Dm) * K
+    F[..., 2] = (P + Dm) * K + (kappa if gravity_compensated else 0.0)
     F[..., 3] = (Jm + M) * K + P
     closed = Phi - Gam[:, None] * F[..., None, :]
     rho = np.abs(np.linalg.eigvals(closed)).max(axis=-1)
     return float(rho) if rho.ndim == 0 else rho
 
 
-def motor_only_gains(model: FlexibleJointArm, design, reference) -> tuple[np.ndarray, np.ndarray]:
+def motor_only_gains(model: FlexibleJointArm, design, reference, *, gravity: str = "reference"
+                     ) -> tuple[np.ndarray, np.ndarray]:
     """(K, P) (n,) of :meth:`FlexibleHinf.default`'s motor-only law, joint by joint (see its docstring).
 
     Joint i is taken alone (:func:`joint_loop_radius`) with its largest link inertia M_ii and gravity
@@ -445,7 +641,24 @@ def motor_only_gains(model: FlexibleJointArm, design, reference) -> tuple[np.nda
     ω_i of ``design``) and b = ((Jm + M) K + P) T / Jm (:data:`MOTOR_B_GRID`, inside Jury's b < 2) with
     K_p = P - M_ii K_i > 0, the pair of smallest radius wins. The physics the choice weighs: a larger K or
     b stiffens the joint against gravity (P K ≤ K_v²/(4 (Jm + M))) and speeds the error decay, until the
-    sampled rotor loop (rotor on its spring, velocity gain K_v held over T) oscillates at the sample rate."""
+    sampled rotor loop (rotor on its spring, velocity gain K_v held over T) oscillates at the sample rate.
+    With ``gravity="estimate"`` the law cancels κ_i (:class:`FlexibleHinf`'s ``gravity``): the radius is the
+    worse of ±κ_i, compensated, and the stiffness no longer has to exceed κ_i.
+
+    Parameters
+    ----------
+    model : FlexibleJointArm
+        The model the law is designed from.
+    design : JointDesign
+        :func:`flexarm.control.defaults.joint_design` (``flexible_aware=True``): M_ii, the cap ω_i, T.
+    reference : Reference
+        κ_i is taken along it.
+    gravity : "reference" or "estimate"
+        :class:`FlexibleHinf`'s ``gravity`` the gains are for.
+
+    Returns
+    -------
+    (K [rad/s], P [N m s/rad]) : ((n,), (n,))"""
     from flexarm.control.defaults import reference_configurations
 
     arm = model.arm
@@ -465,7 +678,11 @@ def motor_only_gains(model: FlexibleJointArm, design, reference) -> tuple[np.nda
         if not feasible.any():
             raise ConfigError(f"motor_only_gains: no (K, P) with K_p > 0 for joint {arm.joint_names[i]!r}")
         kk, pp = np.broadcast_arrays(k, p)
-        rho = joint_loop_radius(Mi, Jm[i], Ks[i], Dm[i], kappa[i], kk[feasible], pp[feasible], T)
+        if gravity == "estimate":  # compensated: the sign of ∂G_ii/∂q_i matters no more, both are weighed
+            rho = np.maximum(*(joint_loop_radius(Mi, Jm[i], Ks[i], Dm[i], k, kk[feasible], pp[feasible], T,
+                                                 gravity_compensated=True) for k in (kappa[i], -kappa[i])))
+        else:
+            rho = joint_loop_radius(Mi, Jm[i], Ks[i], Dm[i], kappa[i], kk[feasible], pp[feasible], T)
         j = int(np.argmin(rho))
         K[i], P[i] = kk[feasible][j], pp[feasible][j]
     return K, P
@@ -570,5 +787,6 @@ def kp_rule(model: FlexibleJointArm, design: HinfDesign, reference, *, feedback:
 
 
 __all__ = ["DEFAULT_KP_GRID", "GAMMA_FACTOR", "KP_RULE", "MOTOR_B_GRID", "MOTOR_K_POINTS", "MOTOR_K_SPAN",
-           "FlexibleHinf", "RigidH2", "RigidHinf", "continuous_abscissa", "continuous_loop_matrix", "drive_bounds",
-           "joint_loop_map", "joint_loop_radius", "kp_rule", "motor_only_gains", "rigid_weights"]
+           "RIGID_RATE_POINTS", "RIGID_RATE_RANGE", "RIGID_RATIO_GRID", "FlexibleHinf", "RigidH2", "RigidHinf",
+           "continuous_abscissa", "continuous_loop_matrix", "drive_bounds", "joint_loop_map", "joint_loop_radius",
+           "kp_rule", "motor_only_gains", "rigid_link_gains", "rigid_link_radius", "rigid_weights"]
