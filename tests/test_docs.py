@@ -1,8 +1,9 @@
-"""The Sphinx site builds offline with zero warnings (``-W``), and holds an API page for every name in each
-public package's ``__all__``, the written guides, and docs/architecture.md, reliability.md, identification.md.
+"""The Sphinx site builds offline with zero warnings (``-W``, nitpicky: every cross-reference resolves), and
+holds an API page for every name in each public package's ``__all__``, the written guides, and
+docs/architecture.md, reliability.md, identification.md.
 
-One build (about a minute on 2 shared cores), into a temporary folder; notebooks are not rendered
-(docs/conf.py). Skipped when the docs extra is not installed (``pip install -e ".[docs]"``)."""
+One build (about 50 s of CPU; two to three minutes on 2 shared cores), into a temporary folder; notebooks are
+not rendered (docs/conf.py). Skipped when the docs extra is not installed (``pip install -e ".[docs]"``)."""
 
 from __future__ import annotations
 
@@ -20,9 +21,10 @@ for _mod in ("sphinx", "numpydoc", "myst_parser", "pydata_sphinx_theme"):
 
 DOCS = Path(__file__).parents[1] / "docs"
 sys.path.insert(0, str(DOCS))
+import conf  # noqa: E402
 from conf import API_PACKAGES  # noqa: E402
 
-BUDGET_S = 240
+BUDGET_S = 600
 GUIDES = ["getting-started", "own-robot", "own-law", "sensors", "sampled-data", "sweeps", "identification",
           "notebooks", "architecture", "errata", "reliability", "api", "api_modules"]
 
@@ -60,6 +62,27 @@ def test_an_api_page_for_every_public_name(site):
     assert not missing, missing
     assert pages > 140
     assert importlib.import_module("flexarm").__version__ in (site / "index.html").read_text(encoding="utf-8")
+
+
+def test_references_are_checked_and_resolve_to_real_pages(site):
+    assert conf.nitpicky  # -W then fails the build on any dangling reference
+    # a class page documents its methods and properties, a plain module its members
+    cls = (site / "api" / "flexarm.RigidArm.html").read_text(encoding="utf-8")
+    assert 'id="flexarm.RigidArm.M"' in cls and 'id="flexarm.RigidArm.ee_frame_id"' in cls
+    plain = (site / "api_modules.html").read_text(encoding="utf-8")
+    assert 'id="flexarm.protocols.StateObserver"' in plain and 'id="flexarm.dynamics.tip_frame"' in plain
+    import flexarm.sweep as sweep_module  # listed one by one there (the module is not indexed)
+
+    for name, obj in vars(sweep_module).items():
+        if callable(obj) and getattr(obj, "__module__", None) == "flexarm.sweep" and not name.startswith("_"):
+            assert name == "sweep" or f'id="flexarm.sweep.{name}"' in plain, name
+    # the source modules: a target per module, with the helpers the docstrings refer to
+    modules = (site / "api" / "modules.html").read_text(encoding="utf-8")
+    for module in ("flexarm.control.tracking", "flexarm.sim.sizing", "flexarm.flexjoint.drives"):
+        assert f'id="module-{module}"' in modules, module
+    assert 'id="flexarm.control.defaults.joint_design"' in modules
+    errata = (site / "errata.html").read_text(encoding="utf-8")
+    assert 'href="api/modules.html#module-flexarm.control.tracking"' in errata
 
 
 def test_numpydoc_sections_are_rendered(site):

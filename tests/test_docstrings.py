@@ -1,10 +1,12 @@
-"""Docstrings in python-control's spirit, over the finished packages (urdf, viz, dynamics, flexjoint,
-trajectories): every public function, class, method and property has a docstring; where a numpydoc
-Parameters section exists it names exactly the signature's parameters (private ``_x`` ones aside); the
-examples in the docstrings run as doctests.
+"""Docstrings in python-control's spirit over the whole public API: every class, function, method and property
+of each package's ``__all__`` and of the plain modules (docs/conf.py ``PUBLIC_OBJECTS``, the same objects the
+API pages show) has a docstring; where it has a numpydoc Parameters section, that section names exactly the
+signature's parameters (private ``_x`` ones aside), as numpydoc's own validator (``numpydoc.validate``) reads
+them; the examples in every flexarm module's docstrings run as doctests.
 
-Not covered yet (their authors are still editing them): flexarm.control, observers, sim, analysis,
-scenarios, identify, the top-level modules, and in flexjoint the names of flexarm.flexjoint.uncertainty.
+A one-line docstring without sections is accepted (python-control requires sections; we do not yet).
+``KNOWN_GAPS`` lists what fails today in the packages whose engineers were still editing them: each entry must
+still fail (one that passes fails the test, so the set can only shrink).
 """
 
 from __future__ import annotations
@@ -12,83 +14,152 @@ from __future__ import annotations
 import doctest
 import importlib
 import inspect
+import pkgutil
+import sys
 import warnings
+from pathlib import Path
 
 import pytest
-from numpydoc.docscrape import NumpyDocString
 
-PACKAGES = ["flexarm.urdf", "flexarm.viz", "flexarm.dynamics", "flexarm.flexjoint", "flexarm.trajectories"]
-#: Modules whose names are left out (owned by an engineer still editing them).
-NOT_YET = ("flexarm.flexjoint.uncertainty",)
-#: Modules whose examples run as doctests.
-DOCTEST_MODULES = ["flexarm.urdf", "flexarm.viz.meshcat_viz", "flexarm.viz.notebook", "flexarm.flexjoint.thesis"]
+numpydoc_validate = pytest.importorskip("numpydoc.validate", reason="numpydoc is in the dev extra")
+Validator, get_doc_object, validate = (numpydoc_validate.Validator, numpydoc_validate.get_doc_object,
+                                       numpydoc_validate.validate)
+
+sys.path.insert(0, str(Path(__file__).parents[1] / "docs"))
+from conf import PUBLIC_OBJECTS  # noqa: E402
+
+import flexarm  # noqa: E402
+
 pytestmark = pytest.mark.filterwarnings("ignore:zmq.eventloop.ioloop is deprecated:DeprecationWarning")
 
+#: Public names whose docstrings fail today, in modules owned by the engineers still editing them (sim,
+#: analysis, control, observers, identify): name -> what is wrong. Fix the docstring, then delete the entry.
+KNOWN_GAPS = {
+    # no docstring
+    "flexarm.Result.n": "flexarm.sim.result: property without a docstring",
+    "flexarm.Result.q1": "flexarm.sim.result: property without a docstring",
+    "flexarm.Result.v1": "flexarm.sim.result: property without a docstring",
+    "flexarm.Result.q2": "flexarm.sim.result: property without a docstring",
+    "flexarm.Result.v2": "flexarm.sim.result: property without a docstring",
+    "flexarm.Result.status": "flexarm.sim.result: property without a docstring",
+    "flexarm.sim.LowPass.sos": "flexarm.sim.sensors: no docstring",
+    "flexarm.analysis.PreRunReport.ok": "flexarm.analysis.pre_run: property without a docstring",
+    "flexarm.analysis.SampledStability.stable": "flexarm.analysis.stability: property without a docstring",
+    "flexarm.analysis.TrackingConditions.satisfied": "flexarm.analysis.tracking: property without a docstring",
+    "flexarm.control.AdaptiveObserverTracking.rho": "flexarm.control.tracking: property without a docstring",
+    "flexarm.identify.Estimate.has": "flexarm.identify.estimators: no docstring",
+    "flexarm.identify.Estimate.stiffness": "flexarm.identify.estimators: property without a docstring",
+    "flexarm.identify.Estimate.rotor_inertia": "flexarm.identify.estimators: property without a docstring",
+    "flexarm.identify.Estimate.motor_damping": "flexarm.identify.estimators: property without a docstring",
+    "flexarm.identify.Estimate.link_damping": "flexarm.identify.estimators: property without a docstring",
+    "flexarm.identify.Estimate.base_parameters": "flexarm.identify.estimators: property without a docstring",
+    "flexarm.observers.LinkModel.size": "flexarm.observers.sliding: property without a docstring",
+    "flexarm.observers.LinkModel.names": "flexarm.observers.sliding: property without a docstring",
+    "flexarm.observers.RobustBounds.as_tuple": "flexarm.observers.robust_sliding: no docstring",
+    # the Parameters section does not match the signature
+    "flexarm.simulate": "flexarm.sim.runner: an unindented continuation line reads as a parameter",
+    "flexarm.sim.simulate_batch": "flexarm.sim.batch: an unindented continuation line reads as a parameter",
+    "flexarm.control.AdaptiveController": "flexarm.control.adaptive: logged internals read as parameters",
+    "flexarm.control.RobustController": "flexarm.control.robust: jet_model undocumented; internals as parameters",
+    "flexarm.control.ObserverTracking": "flexarm.control.tracking: observer_gains, P undocumented",
+    "flexarm.control.AdaptiveObserverTracking": "flexarm.control.tracking: 'Parameters (besides ...)' heading",
+    "flexarm.identify.FourierExcitation": "flexarm.identify.excitation: a continuation line reads as a parameter",
+    "flexarm.identify.physical_ls": "flexarm.identify.estimators: data, arm, preprocessing, friction undocumented",
+    "flexarm.observers.SlidingObserver.update": "flexarm.observers.sliding: y undocumented",
+    "flexarm.observers.robust_bounds": "flexarm.observers.robust_sliding: seed, velocity_directions undocumented",
+}
 
-def _public(pkg):
-    mod = importlib.import_module(pkg)
-    names = getattr(mod, "__all__", None)
-    if names is None:  # a plain module: what it defines
-        names = [n for n, o in vars(mod).items() if not n.startswith("_") and getattr(o, "__module__", None) == pkg]
-    return mod, names
+
+class _WithInherited(Validator):
+    """numpydoc's validator on the docstring ``inspect.getdoc`` finds: a method that overrides a documented
+    method of a base class (``Law.reset``) inherits its docstring, as the API pages show it."""
+
+    def __init__(self, obj_name):  # numpydoc.validate passes the object as obj_name=
+        super().__init__(get_doc_object(obj_name))
+        self.raw_doc = inspect.getdoc(self.obj) or ""
 
 
-def objects():
-    seen = set()
-    for pkg in PACKAGES:
-        mod, names = _public(pkg)
-        for name in names:
-            obj = getattr(mod, name)
-            if inspect.ismodule(obj) or not (inspect.isclass(obj) or callable(obj)):
-                continue
-            if getattr(obj, "__module__", "").startswith(NOT_YET):
-                continue
-            items = [(f"{pkg}.{name}", obj)]
-            if inspect.isclass(obj):
-                for attr, member in vars(obj).items():
-                    if attr.startswith("_"):
-                        continue
-                    if isinstance(member, property):
-                        items.append((f"{pkg}.{name}.{attr}", member.fget))
-                    elif isinstance(member, (classmethod, staticmethod)):
-                        items.append((f"{pkg}.{name}.{attr}", member.__func__))
-                    elif inspect.isfunction(member):
-                        items.append((f"{pkg}.{name}.{attr}", member))
-            for qual, target in items:
-                if id(target) not in seen:
-                    seen.add(id(target))
-                    yield qual, target
+def _covered():
+    items = []
+    for name, obj in PUBLIC_OBJECTS.values():
+        if isinstance(obj, (classmethod, staticmethod)):
+            obj = obj.__func__
+        items.append((name, obj))
+    return sorted(items, key=lambda item: item[0])
 
 
-OBJECTS = list(objects())
+OBJECTS = _covered()
 
 
-def test_the_covered_api_is_not_empty():
-    assert len(OBJECTS) > 150
+def problems(obj) -> list[str]:
+    """What numpydoc's validator finds wrong with ``obj``'s docstring (GL08 no docstring, the numpydoc parse
+    warnings, PR01/PR02 where a Parameters section exists); private ``_x`` parameters need no entry."""
+    if isinstance(obj, property):
+        return [] if (inspect.getdoc(obj) or "").strip() else ["GL08 no docstring"]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        report = validate(obj, validator_cls=_WithInherited)
+        checker = _WithInherited(obj)
+    out = [f"numpydoc: {w.message}".split("\n")[0] for w in caught if issubclass(w.category, UserWarning)]
+    codes = {code: message for code, message in report["errors"]}
+    if "GL08" in codes:
+        return [*out, "GL08 no docstring"]
+    if checker.doc_all_parameters:
+        try:
+            signature = checker.signature_parameters
+        except (TypeError, ValueError):  # a builtin without a signature: nothing to match
+            signature = ()
+        documented = list(checker.doc_all_parameters)
+        missing = [p for p in signature if p not in documented and not p.lstrip("*").startswith("_")]
+        unknown = [d for d in documented if d not in signature]
+        if missing:
+            out.append(f"PR01 not documented: {missing}")
+        if unknown:
+            out.append(f"PR02 documented but not in the signature: {unknown}")
+    return out
+
+
+def test_the_covered_api_is_the_whole_public_api():
+    names = {name for name, _ in OBJECTS}
+    assert len(OBJECTS) > 400
+    for package in ("flexarm.sim", "flexarm.analysis", "flexarm.control", "flexarm.observers", "flexarm.identify",
+                    "flexarm.scenarios", "flexarm.urdf", "flexarm.viz", "flexarm.flexjoint", "flexarm.trajectories",
+                    "flexarm.protocols", "flexarm.signals", "flexarm.validation", "flexarm.dynamics"):
+        assert any(n.startswith(package + ".") for n in names), package
+    assert "flexarm.simulate" in names and "flexarm.sweep" in names and "flexarm.RigidArm.M" in names
+    stale = sorted(set(KNOWN_GAPS) - names)
+    assert not stale, f"KNOWN_GAPS names that are not public any more: {stale}"
 
 
 @pytest.mark.parametrize("qual,obj", OBJECTS, ids=[q for q, _ in OBJECTS])
 def test_docstring_exists_and_parameters_match_the_signature(qual, obj):
-    doc = inspect.getdoc(obj)
-    assert doc and doc.strip(), f"{qual} has no docstring"
-    if not callable(obj) or isinstance(obj, property):
-        return
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # numpydoc's "Unknown section" / "wrong underline" are failures here
-        parsed = NumpyDocString(doc)
-    documented = [part.strip().lstrip("*") for p in parsed["Parameters"] + parsed["Other Parameters"]
-                  for part in p.name.split(",") if part.strip()]
-    if not documented:
-        return  # a one-line docstring: nothing to match (python-control requires sections; we do not yet)
-    try:
-        sig = inspect.signature(obj)
-    except (TypeError, ValueError):
-        return
-    params = [p for p in sig.parameters if p not in ("self", "cls") and not p.startswith("_")]
-    undocumented = [p for p in params if p not in documented]
-    unknown = [d for d in documented if d not in sig.parameters]
-    assert not undocumented and not unknown, (f"{qual}: parameters not in its docstring {undocumented}, "
-                                              f"documented but not in its signature {unknown}")
+    found = problems(obj)
+    if qual in KNOWN_GAPS:
+        assert found, f"{qual} passes now: delete it from KNOWN_GAPS ({KNOWN_GAPS[qual]})"
+    else:
+        assert not found, f"{qual}: {found}"
+
+
+def _doctest_modules() -> list[str]:
+    """Every flexarm module (private ones aside) with an example in a docstring."""
+    finder = doctest.DocTestFinder(exclude_empty=True)
+    out = []
+    for info in pkgutil.walk_packages(flexarm.__path__, "flexarm."):
+        if any(part.startswith("_") for part in info.name.split(".")):
+            continue
+        mod = importlib.import_module(info.name)
+        if any(t.examples for t in finder.find(mod, info.name)):
+            out.append(info.name)
+    return out
+
+
+DOCTEST_MODULES = _doctest_modules()
+
+
+def test_the_examples_are_found():
+    for module in ("flexarm.urdf", "flexarm.flexjoint.thesis", "flexarm.protocols", "flexarm.sweep",
+                   "flexarm.viz.meshcat_viz", "flexarm.viz.notebook"):
+        assert module in DOCTEST_MODULES, module
 
 
 @pytest.mark.parametrize("module", DOCTEST_MODULES)
@@ -97,7 +168,6 @@ def test_docstring_examples_run(module, monkeypatch, tmp_path):
     mod = importlib.import_module(module)
     finder = doctest.DocTestFinder(exclude_empty=True)
     tests = [t for t in finder.find(mod, module) if t.examples]
-    assert tests, f"{module} has no examples"
     runner = doctest.DocTestRunner(optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE)
     for test in tests:
         runner.run(test)

@@ -289,7 +289,7 @@ class RigidArm:
 
     @property
     def ee_frame_id(self) -> int:
-        """Pinocchio frame index of the end-effector frame :attr:`ee_frame` (for batched kinematics)."""
+        """Pinocchio frame index of the end-effector frame ``ee_frame`` (for batched kinematics)."""
         return self._ee
 
     def _frame_id(self, frame: str) -> int:
@@ -417,7 +417,7 @@ class RigidArm:
 
     def forward_dynamics_kernel(self) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
         """The unchecked ABA of this arm for integrators' hot loops: ``f(q, v, tau) -> q̈`` (n,) [rad/s²] with
-        q the Pinocchio configuration (= the angles when :attr:`model` ``.nq == n``), v, tau float64 (n,),
+        q the Pinocchio configuration (= the angles when ``model.nq == n``), v, tau float64 (n,),
         trusted (no checks, no damping: pass tau - D v). Its own Pinocchio data: safe beside the arm's calls."""
         return functools.partial(pin.aba, self.model, self.model.createData())
 

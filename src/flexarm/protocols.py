@@ -63,7 +63,8 @@ class Controller(Protocol):
 
     measures: frozenset[str]
 
-    def reset(self, t0: float, y: Measurement, ref: ReferenceSample) -> None: ...
+    def reset(self, t0: float, y: Measurement, ref: ReferenceSample) -> None:
+        """Called at the first sample of every run, before the first call (the law's memory starts anew)."""
 
     def __call__(self, t: float, y: Measurement, ref: ReferenceSample) -> np.ndarray: ...
 
@@ -74,7 +75,8 @@ class Observer(Protocol):
 
     measures: frozenset[str]
 
-    def update(self, t: float, y: Measurement, u: np.ndarray) -> Estimate: ...
+    def update(self, t: float, y: Measurement, u: np.ndarray) -> Estimate:
+        """The estimate at ``t`` from the measurement ``y`` of ``t`` and the torque ``u`` held before it."""
 
 
 class Law:

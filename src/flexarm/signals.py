@@ -55,7 +55,7 @@ class ReferenceSample(NamedTuple):
 
     def shifted(self, dt: float) -> ReferenceSample:
         """The reference at t + dt by its 4th-order Taylor expansion: exact in every derivative up to q1d⁽⁴⁾
-        at dt = 0, which is all :func:`flexarm.control._common.derivatives_along` needs when a law
+        at dt = 0, which is all ``flexarm.control._common.derivatives_along`` needs when a law
         differentiates its desired motor trajectory along the predicted motion."""
         if dt == 0.0:
             return self

@@ -1,8 +1,8 @@
 """Parameter sweeps and Monte Carlo studies, local by default, on a Dask cluster when given one.
 
 >>> from flexarm.sweep import sweep, grid, uniform_samples
->>> table = sweep(my_case, uniform_samples(200, {"spread": (0.0, 0.5)}, seed=1))
->>> table = sweep(my_case, samples, client=distributed.Client("tcp://scheduler:8786"))
+>>> table = sweep(my_case, uniform_samples(200, {"spread": (0.0, 0.5)}, seed=1))  # doctest: +SKIP
+>>> table = sweep(my_case, samples, client=distributed.Client("tcp://scheduler:8786"))  # doctest: +SKIP
 
 ``case(sample) -> Scenario`` builds the run from one sample (a dict); it must be importable by the
 workers (a module-level function: Dask pickles it by reference). Every sample becomes one row of the
@@ -83,8 +83,11 @@ def sweep(case: Callable, samples: Iterable[Mapping], *, client=None, n_workers:
         From :func:`grid`, :func:`uniform_samples`, or any list of dicts.
     client : dask.distributed.Client or str, optional
         Run on this cluster (a Client, or a scheduler address). Default: a local cluster of
-        ``n_workers`` processes (default: the number of cores) started and closed by the call, or
-        in-process for sweeps of at most 4 samples.
+        ``n_workers`` processes started and closed by the call, or in-process for sweeps of at most 4
+        samples.
+    n_workers : int, optional
+        The number of worker processes of that local cluster (default: the number of cores); unused
+        with ``client``.
     save_dir : path, optional
         Save each sample's Result there (``sample_<index>.npz``, written atomically).
     progress : bool
@@ -97,6 +100,8 @@ def sweep(case: Callable, samples: Iterable[Mapping], *, client=None, n_workers:
         finished (status ok, diverged or error, same index and parameters) are taken from it and not
         run again; cancelled and crashed samples are run again (resumable sweeps).
 
+    Notes
+    -----
     A cluster that fails as a whole (e.g. a nanny that cannot restart a killed worker) ends the sweep
     with the rows it has; the others are marked ``crashed`` with the cluster's error, and a warning says
     so.
@@ -256,7 +261,7 @@ def _bar(iterable, progress: bool, total: int | None = None):
 
 
 def save_table(table, path: str | os.PathLike) -> Path:
-    """Write a sweep table as CSV atomically (temp file, fsync, rename: :func:`flexarm._io.atomic_write`)."""
+    """Write a sweep table as CSV atomically (temp file, fsync, rename: ``flexarm._io.atomic_write``)."""
     from flexarm._io import atomic_write
 
     return atomic_write(path, table.to_csv(index=False))

@@ -2,7 +2,8 @@
 
 * :class:`FlexibleJointArm` — dynamics (2.2.5)-(2.2.6), the mixed form (3.2.1), the θ form
   (5.2.4)-(5.2.5), linear-in-parameters forms (4.2.1), energy (P3);
-* :mod:`.modes` — linearisation, joint-mode frequencies, :func:`stiffness_for_frequency`;
+* ``flexarm.flexjoint.modes`` — linearisation, joint-mode frequencies (:func:`modes`),
+  :func:`stiffness_for_frequency`;
 * :mod:`.drives` — :func:`with_drives`: catalogue-sized drives for any URDF arm, :func:`drive_table`;
 * :mod:`.rigid_plant` — :class:`RigidPlant`, the Ks -> ∞ limit (2.2.7) for :func:`flexarm.simulate`;
 * :mod:`.thesis` — Tables 2.1, 2.2, 6.1;

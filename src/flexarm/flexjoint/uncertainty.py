@@ -53,10 +53,15 @@ def perturbed(fj, relative=0.1, *, seed: int | None = None, only=None):
 
     Parameters
     ----------
+    fj : FlexibleJointArm
+        The true model.
     relative : float or mapping name -> float/(n,)
         Relative errors. With ``seed=None`` they are applied as given (``0.1``: every parameter
         10 % too large; ``{"stiffness": -0.3}``: only Ks 30 % too small). With a seed, each joint's
         error is drawn uniformly in ±relative (reproducible).
+    seed : int, optional
+        Draw each joint's error uniformly in ±relative with this seed (reproducible); None applies
+        ``relative`` as given.
     only : iterable of str, optional
         Restrict a scalar ``relative`` to these parameters (default: all of :data:`PERTURBABLE`).
     """
@@ -90,6 +95,7 @@ class Bounds:
                 raise ConfigError(f"bounds of {key}: delta must be finite and >= 0, got {self.delta.get(key)}")
 
     def interval(self, key: str) -> tuple[np.ndarray, np.ndarray]:
+        """The interval (nominal - delta, nominal + delta) of parameter ``key``, per joint."""
         nom, dl = np.asarray(self.nominal[key], float), np.asarray(self.delta.get(key, 0.0), float)
         return nom - dl, nom + dl
 
@@ -204,6 +210,7 @@ class PhysicalBox:
 
     @property
     def size(self) -> int:
+        """The number of components of P1 (base parameters, then link dampings: r + n)."""
         return self.nominal.size
 
     def parameters(self, scales, damping_scales=None) -> np.ndarray:

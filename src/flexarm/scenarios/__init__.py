@@ -26,6 +26,7 @@ class Scenario:
     thesis: str = ""
 
     def run(self, **overrides):
+        """Simulate this scenario; keyword overrides replace its settings (see :func:`flexarm.simulate`)."""
         from flexarm.sim import simulate
 
         return simulate(self.plant, self.controller, self.reference, **{**self.settings, **overrides})

@@ -5,7 +5,7 @@
 >>> arm = fa.load("panda")             # example-robot-data, finger joints locked
 >>> arm = fa.load("/path/to/my.urdf", package_dirs=["/path/to/share"])  # doctest: +SKIP
 
-Every URDF goes through the hardened reader and checks of :mod:`flexarm.urdf._checks` and yourdfpy's
+Every URDF goes through the hardened reader and checks of ``flexarm/urdf/_checks.py`` and yourdfpy's
 validation before Pinocchio builds the model; the visual/collision geometry is built lazily, on first
 use of ``arm.visual_model``.
 
@@ -340,7 +340,7 @@ def load(source, *, package_dirs: Sequence[str | os.PathLike] | None = None,
     Raises
     ------
     URDFError
-        Unsafe or inconsistent XML, numbers urdfdom would not read (see :mod:`flexarm.urdf._checks`),
+        Unsafe or inconsistent XML, numbers urdfdom would not read (see ``flexarm/urdf/_checks.py``),
         anything urdfdom reports while building, mesh paths escaping the package folders.
     """
     xml, where, base_dir, entry = _read_source(source)

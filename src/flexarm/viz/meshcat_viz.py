@@ -96,7 +96,7 @@ class RecordingWindow:
 
     def __init__(self):
         self.commands: list[dict] = []
-        #: Page options used by :meth:`get_scene` (see :meth:`html`).
+        #: Page options used by :meth:`get_scene` (see :meth:`render_page`).
         self.page: dict = {}
 
     # -- the ViewerWindow interface
@@ -285,7 +285,7 @@ def unpack_commands(blob: bytes, compressed: bool = True) -> list[dict]:
 
 def static_page(commands: Sequence[dict], *, title: str = "flexarm", manifest: dict | None = None,
                 legend: str | None = None, controls: bool = True, compress: bool = True) -> str:
-    """The page of :meth:`RecordingWindow.html` for a list of lowered meshcat commands."""
+    """The page of :meth:`RecordingWindow.render_page` for a list of lowered meshcat commands."""
     payload = base64.b64encode(pack_commands(commands, compress)).decode("ascii")
     info = json.dumps({"generator": "flexarm", "compressed": compress, **(manifest or {})})
     return _PAGE.format(
@@ -307,7 +307,7 @@ def _script_safe(text: str) -> str:
 
 def write_atomic(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` through a temporary file in the same folder and os.replace
-    (:func:`flexarm._io.atomic_write`)."""
+    (``flexarm._io.atomic_write``)."""
     from flexarm._io import atomic_write
 
     return atomic_write(path, text)
