@@ -145,9 +145,26 @@ def test_cli_frequency_route_json(tmp_path, capsys):
     rel = out["relative_error"]
     assert out["route"] == "frequency" and len(rel["stiffness"]) == len(rel["rotor_inertia"]) == 2
     assert max(rel["stiffness"]) < 0.02 and max(rel["rotor_inertia"]) < 0.02, rel
-    assert len(out["link_inertia_seen"]) == 2 and (tmp_path / "identify_scara2_frequency" / "report.json").is_file()
-    assert main(["identify", "--robot", "scara2", "--route", "frequency", "--data", "x.csv"]) == 2
-    assert "--route frequency runs the simulated" in capsys.readouterr().err
+    folder = tmp_path / "identify_scara2_frequency"
+    assert len(out["link_inertia_seen"]) == 2 and (folder / "report.json").is_file()
+    # the written experiments (pose<k>.csv + pose<k>.frequency.json) identified as a real arm's logs
+    logs = [str(folder / f"pose{k}.csv") for k in (1, 2)]
+    assert all((folder / f"pose{k}.frequency.json").is_file() for k in (1, 2))
+    rc = main(["identify", "--robot", "scara2", "--route", "frequency", "--data", logs[0], "--data", logs[1],
+               "--out", str(tmp_path / "again"), "--json", "--no-plots"])
+    assert rc == 0
+    again = json.loads(capsys.readouterr().out)
+    assert "relative_error" not in again  # a file carries no truth
+    for g in ("stiffness", "rotor_inertia"):
+        np.testing.assert_allclose(again["estimates"]["frequency"][g]["values"],
+                                   out["estimates"]["frequency"][g]["values"], rtol=1e-4)  # solver tolerance
+    # user errors: one line, exit 2
+    (tmp_path / "lone.csv").write_text((folder / "pose1.csv").read_text())
+    assert main(["identify", "--robot", "scara2", "--route", "frequency", "--data", str(tmp_path / "lone.csv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "needs its sidecar lone.frequency.json" in err[0]
+    assert main(["identify", "--robot", "scara2", "--data", logs[0], "--data", logs[1]]) == 2
+    assert "the time route identifies one log" in capsys.readouterr().err
 
 
 def test_frequency_route_refuses_bad_input(scara):

@@ -52,8 +52,10 @@ from flexarm.identify.frequency import (
     design_multisine,
     frequency_fit,
     frequency_response,
+    load_experiment,
     receptance,
     run_frequency_experiment,
+    save_experiment,
 )
 from flexarm.identify.writeback import write_urdf
 
@@ -78,6 +80,7 @@ __all__ = [
     "link_ls",
     "load",
     "load_bag",
+    "load_experiment",
     "physical_ls",
     "prepare",
     "pseudo_inertia",
@@ -88,6 +91,7 @@ __all__ = [
     "residuals",
     "run_experiment",
     "run_frequency_experiment",
+    "save_experiment",
     "truth",
     "write_urdf",
 ]

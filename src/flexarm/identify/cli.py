@@ -1,7 +1,7 @@
 """``flexarm identify``: the identification chain on the command line.
 
     flexarm identify --robot SOURCE [--data FILE [--validation FILE]] [--json] [--out DIR] ...
-    flexarm identify --robot SOURCE --route frequency [--configurations C] [--inertia fit|given] [--json] ...
+    flexarm identify --robot SOURCE --route frequency [--data POSE.csv ...] [--inertia fit|given] [--json] ...
 
 Without ``--data`` the chain runs on the simulated arm: the robot's flexible plant (scara2 / one_link keep the
 thesis tables, any other SOURCE gets :func:`flexarm.flexjoint.with_drives`), a designed Fourier excitation
@@ -15,7 +15,9 @@ OUT/identify_<robot>/; ``--json`` prints report.json (estimates with std and, on
 ``--route frequency`` is the motor-side-only route (:mod:`flexarm.identify.frequency`) on the simulated arm:
 multisine torques added to PD + gravity at ``--configurations`` poses, motor encoders and torques only, the
 matrix two-mass model fitted to the frequency responses; ``--json`` gives ``relative_error.stiffness`` and
-``relative_error.rotor_inertia`` (and ``motor_damping``, ``link_damping``, ``link_inertia_seen``).
+``relative_error.rotor_inertia`` (and ``motor_damping``, ``link_damping``, ``link_inertia_seen``); with
+``--data`` (repeatable, one log per pose, each with its ``<stem>.frequency.json`` sidecar of
+:func:`flexarm.identify.frequency.save_experiment`) it identifies those logs instead.
 """
 
 from __future__ import annotations
@@ -40,8 +42,10 @@ def add_parser(subparsers, parents=()) -> argparse.ArgumentParser:
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--robot", metavar="SOURCE", required=True,
                    help="a URDF file or a robot name (scara2, one_link, panda, ur5, ...)")
-    p.add_argument("--data", metavar="FILE", help="identify this log (CSV, Parquet, or a ROS 2 bag folder with "
-                   "JointState topics /motor_states and /joint_states) instead of a simulated run")
+    p.add_argument("--data", metavar="FILE", action="append",
+                   help="identify this log (CSV, Parquet, or a ROS 2 bag folder with JointState topics /motor_states "
+                   "and /joint_states) instead of a simulated run; with --route frequency one per pose "
+                   "(repeatable), each with its FILE-stem.frequency.json sidecar")
     p.add_argument("--validation", metavar="FILE", help="a second log to validate on (with --data)")
     p.add_argument("--package-dir", action="append", metavar="DIR",
                    help="folder against which package:// mesh URIs resolve (repeatable)")
@@ -59,7 +63,7 @@ def add_parser(subparsers, parents=()) -> argparse.ArgumentParser:
     p.add_argument("--method", choices=("ls", "wls"), default="wls", help="least squares or weighted (default)")
     p.add_argument("--route", choices=("time", "frequency"), default="time",
                    help="time: the inverse dynamic model on motor and link data (default); frequency: Ks, Jm from "
-                   "motor-side frequency responses only (simulated run)")
+                   "motor-side frequency responses only")
     p.add_argument("--configurations", type=_positive_int, default=2, metavar="C",
                    help="frequency route: poses at which the arm is held (default 2)")
     p.add_argument("--inertia", choices=("fit", "given"), default="fit",
@@ -82,19 +86,24 @@ def cmd_identify(args) -> int:
         raise ConfigError("--validation needs --data (a simulated run makes its own validation experiment)")
     plant, _ = _plant(args)
     if args.route == "frequency":
-        from flexarm.identify.report import simulated_frequency_chain
+        from flexarm.identify.frequency import load_experiment
+        from flexarm.identify.report import frequency_identify, simulated_frequency_chain
 
+        if args.validation:
+            raise ConfigError("--validation is for the time route (the frequency route validates on its residual)")
         if args.data:
-            raise ConfigError("--route frequency runs the simulated experiments (a log's multisine and poses are not "
-                              "CSV columns: use flexarm.identify.frequency_fit with meta['frequency'] from Python)")
-        _info(args, repr(plant))
-        periods = None if args.periods == 2.0 else max(2, round(args.periods))
-        report = simulated_frequency_chain(plant, count=args.configurations, sample_time=args.sample_time,
-                                           periods=periods, inertia=args.inertia, exact=args.exact, seed=args.seed)
+            data = [load_experiment(path, plant.arm.joint_names) for path in args.data]
+            report = frequency_identify(plant.arm, data, inertia=args.inertia)
+        else:
+            _info(args, repr(plant))
+            periods = None if args.periods == 2.0 else max(2, round(args.periods))
+            report = simulated_frequency_chain(plant, count=args.configurations, sample_time=args.sample_time,
+                                               periods=periods, inertia=args.inertia, exact=args.exact,
+                                               seed=args.seed)
         folder = Path(args.out) / f"identify_{folder_name(args.robot)}_frequency"
         summary = report.to_dict()
         summary["files"] = [str(p) for p in write_report(folder, report, plots=not args.no_plots,
-                                                         data_files=False)]
+                                                         data_files=not args.data)]
         if args.json:
             print(_json(summary))
         else:
@@ -102,11 +111,13 @@ def cmd_identify(args) -> int:
             print(f"written to {folder}/")
         sys.stdout.flush()
         return 0
+    if args.data and len(args.data) > 1:
+        raise ConfigError("the time route identifies one log (--data once; --validation for a second)")
     if args.data:
         def read(path):  # a folder is a ROS 2 bag (default topics of flexarm.identify.data.BAG_TOPICS)
             return (load_bag if Path(path).is_dir() else load)(path, joint_names=plant.arm.joint_names)
 
-        data = read(args.data)
+        data = read(args.data[0])
         validation = read(args.validation) if args.validation else None
         report = identify(plant.arm, data, validation=validation, method=args.method)
     else:
@@ -127,15 +138,20 @@ def cmd_identify(args) -> int:
 
 
 def write_report(folder: Path, report, *, plots: bool = True, data_files: bool = True) -> list[Path]:
-    """report.json, report.txt, identification.png (and estimation.csv, validation.csv of a simulated run), each
-    written atomically into ``folder``."""
+    """report.json, report.txt, identification.png (and estimation.csv, validation.csv of a simulated run; of a
+    simulated frequency run pose<k>.csv with its pose<k>.frequency.json), each written atomically into ``folder``."""
     from flexarm._io import atomic_write
     from flexarm.cli import _json
 
     folder.mkdir(parents=True, exist_ok=True)
     files = [atomic_write(folder / "report.json", _json(report.to_dict())),
              atomic_write(folder / "report.txt", report.text() + "\n")]
-    if data_files and hasattr(report, "validation_data"):
+    if data_files and not hasattr(report, "validation_data"):  # a frequency report: one experiment per pose
+        from flexarm.identify.frequency import save_experiment
+
+        for c, d in enumerate(report.data):
+            files += save_experiment(d, folder / f"pose{c + 1}.csv")
+    elif data_files:
         files.append(report.data.save(folder / "estimation.csv"))
         if report.validation_data is not None:
             files.append(report.validation_data.save(folder / "validation.csv"))

@@ -626,3 +626,75 @@ def default_configurations(arm, count: int = 2, *, seed: int = 0) -> np.ndarray:
     mid, half = 0.5 * (lo + hi), np.minimum(0.25 * (hi - lo), 1.5)
     rng = np.random.default_rng(seed)
     return mid + half * rng.uniform(-1.0, 1.0, (int(count), arm.n))
+
+
+def save_experiment(data: IdentificationData, path) -> list:
+    """Write one frequency experiment: the signals as :meth:`IdentificationData.save` (``path``, ``.csv`` or
+    ``.parquet``) and ``meta["frequency"]`` (pose q0, multisine, transient periods) as the JSON sidecar
+    ``<stem>.frequency.json`` beside it, which :func:`load_experiment` reads back.
+
+    Parameters
+    ----------
+    data : IdentificationData
+        With ``meta["frequency"]`` (:func:`run_frequency_experiment`'s, or filled in for a real log).
+    path : str or path-like
+        The data file.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The data file and the sidecar.
+    """
+    import json
+    from pathlib import Path
+
+    from flexarm._io import atomic_write
+
+    if "frequency" not in data.meta:
+        raise ConfigError("save_experiment needs meta['frequency'] (configuration, multisine, transient)")
+    path = Path(path)
+    written = data.save(path)
+    side = path.with_name(path.stem + ".frequency.json")
+    return [written, atomic_write(side, json.dumps(data.meta["frequency"], indent=1) + "\n")]
+
+
+def load_experiment(path, joint_names) -> IdentificationData:
+    """Read a frequency experiment written by :func:`save_experiment` (or by hand: a data file with the columns
+    of :mod:`flexarm.identify.data`, ``q2_<joint>`` and ``u_<joint>`` at least, and its sidecar
+    ``<stem>.frequency.json`` = {"configuration": q0 (n,) [rad], "multisine": :meth:`Multisine.as_dict`,
+    "transient": periods to discard}; the first sample is the multisine's t = 0).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The data file.
+    joint_names : sequence of str
+        The arm's joints.
+
+    Returns
+    -------
+    IdentificationData
+        With ``meta["frequency"]`` from the sidecar.
+    """
+    import json
+    from pathlib import Path
+
+    from flexarm.identify.data import load
+
+    path = Path(path)
+    side = path.with_name(path.stem + ".frequency.json")
+    if not side.is_file():
+        raise ConfigError(f"{path.name}: a frequency experiment needs its sidecar {side.name} (pose, multisine, "
+                          "transient periods; flexarm.identify.frequency.save_experiment writes both)")
+    try:
+        spec = json.loads(side.read_text())
+        Multisine.from_dict(spec["multisine"])
+        q0 = np.asarray(spec["configuration"], dtype=float)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(f"{side.name}: not a frequency-experiment description "
+                          f"({type(exc).__name__}: {exc})") from None
+    if q0.shape != (len(joint_names),):
+        raise ConfigError(f"{side.name}: configuration has {q0.size} values for {len(joint_names)} joints")
+    data = load(path, joint_names=joint_names)
+    data.meta["frequency"] = spec
+    return data
