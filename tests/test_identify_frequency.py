@@ -125,12 +125,16 @@ def test_scara_motor_side_only_within_tolerance(scara):
 
 
 def test_ur5_motor_side_only_within_tolerance(ur5):
-    """UR5 with its catalog drives (6 joints, 104-167 Hz resonances), two poses, realistic sensing, the URDF's
-    link inertia (inertia="given")."""
+    """UR5 with its catalog drives (6 joints, 104-167 Hz resonances), two poses, realistic sensing, the link
+    inertia fitted from a prior with every inertial parameter 20 % off (taking that prior's M as known instead,
+    inertia="given", gives Ks 5-17 % wrong: the docs' table)."""
     data = fq.run_frequency_experiment(ur5, UR5_POSES)
-    est = fq.frequency_fit(data, ur5.arm, inertia="given")
+    est = fq.frequency_fit(data, ur5.arm.with_dynamic_parameters(1.2 * ur5.arm.pi), inertia="fit")
     err = relative_errors(est, data[0].meta["truth"])
+    # stated: Ks, Jm within 2 % per joint (seen <= 0.69 %, <= 0.35 %); M_jj(q0) within 3 % (seen <= 1.9 %)
     assert max(err["stiffness"]) < 0.02 and max(err["rotor_inertia"]) < 0.02, err
+    for q0, m in zip(UR5_POSES, est.settings["link_inertia_seen"], strict=True):
+        np.testing.assert_allclose(m, np.diag(ur5.arm.M(q0)), rtol=0.03)
 
 
 def test_cli_frequency_route_json(tmp_path, capsys):
