@@ -84,9 +84,8 @@ def laws() -> tuple[str, ...]:
 
     A law that adapts estimates joins once it can hold them for the check (``frozen()``, see
     :mod:`flexarm.analysis.pre_run`): without it the held-estimate eigenvalues sit at 0.999999 and no
-    setting passes. tracking_adaptive has ``frozen`` and passes the check on the SO-101 (radius 0.99922 at
-    250 rad/s, no retune) and runs ok, but does not beat motor PD yet (:data:`NOT_BEATING_PD`): it stays
-    out until its default does."""
+    setting passes. A law whose default passes the check but loses to motor PD stays out
+    (:data:`NOT_BEATING_PD`) until its default beats it."""
     adaptive = {"adaptive", "tracking_adaptive"}
     return tuple(s.name for s in registry.specs() if s.builtin and s.has_default and s.name not in NOT_BEATING_PD
                  and (s.name not in adaptive or callable(getattr(s.cls, "frozen", None))))
@@ -94,11 +93,9 @@ def laws() -> tuple[str, ...]:
 
 #: Laws that pass the check and run ok but whose default still loses to motor PD (measured 2026-12-16, SO-101,
 #: T = 2 ms): left out of :func:`laws` so the quick run stays an assertion of what holds.
-NOT_BEATING_PD = {
-    "tracking_adaptive": "SO-101: 4.74 deg vs motor PD 0.22 deg; P̂(0) 15 % off already gives 1.39 deg with the "
-                         "estimate held, and (5.5.10) at the rate 1/t_f, held off the sliding surface, moves P̂ the "
-                         "wrong way on wrist_flex within the 1 s move (the non-adapting tracking_observer on the "
-                         "true parameters: 0.0022 deg)",
+NOT_BEATING_PD: dict[str, str] = {
+    # tracking_adaptive left (2026-12-16): its observer's Λ1 now covers the velocity error its P̂(0) model
+    # forces on the sliding surface, and it adapts the box's physical scales; SO-101 0.076 vs motor PD 0.22 deg
 }
 
 

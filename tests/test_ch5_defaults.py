@@ -81,8 +81,6 @@ def test_default_is_sampled_stable_runs_ok_and_beats_pd(name, law):
         P_hat = res.internals["P_hat"]
         assert all(box.contains(P) for P in P_hat)  # the projection keeps the estimate in the box
         assert not np.allclose(P_hat[-1], P_hat[0])  # and it adapts
-        if name == "so101":  # known: from P̂(0) 15 % off, without the robust term (see its default) 0.26 vs 0.22 deg
-            pytest.xfail(f"so101 adaptive default: {err:.3g} deg, MotorPD {pd_err:.3g} deg")
     assert err < 0.5 * pd_err, (name, law, err, pd_err)
 
 
@@ -196,3 +194,67 @@ def test_physical_box_refuses_bad_input(kwargs, field):
     box = physical_box(plant)
     with pytest.raises(ConfigError, match="scales"):
         box.parameters(np.zeros(box.atoms.shape[1]))
+
+
+def test_adaptive_default_observer_stays_on_its_sliding_surface_over_the_box():
+    """The cause of the SO-101's 4.7 deg: the observer keeps P̂(0) (15 % off), and a Λ1 below the velocity error
+    Q⁻¹ Y_d (P̂(0) - P) that this mismatch forces on the sliding surface (Remark 5.4.1) saturates the injection,
+    so x̂1 settles off q1c by (Δβ - ω_o Λ1)/Γ2 and the law tracks with that bias. The default's Λ1 covers
+    the box (LAMBDA1_MARGIN × mismatch_velocity): with the estimate held at P̂(0) the observer stays inside its
+    boundary layer |q1c - x̂1| < φ after the first samples, and the held loop's link error is several times
+    smaller than with the speed-based Λ1 of ObserverTracking.default's observer (same gains, same P̂(0))."""
+    from flexarm.control.tracking import LAMBDA1_MARGIN, mismatch_velocity
+    from flexarm.observers import RobustSlidingObserver
+
+    plant, ref, pd_err = case("so101")
+    law = AdaptiveObserverTracking.default(plant, sample_time=T, reference=ref)
+    box, d, obs = law.default_box, law.default_design, law.observer
+    need = mismatch_velocity(plant, ref, box, obs.Q)
+    assert np.all(obs.L1 >= LAMBDA1_MARGIN * need * (1 - 1e-12)) and np.any(obs.L1 > d.observer["lambda1"])
+    assert np.allclose(obs.phi / obs.L1, obs.layer_time)  # the layer's slope 1/τ_b: linearisation unchanged
+
+    def held(observer):
+        law.observer = observer
+        res = fa.simulate(plant, law.frozen(), ref, sample_time=T)
+        k = res.t > 0.05
+        off = np.abs(np.asarray(res.internals["q1c"]) - np.asarray(res.internals["q1_hat"]))[k] / observer.phi
+        return float(off.max()), float(np.max(res.metrics()["max_link_error_deg"]))
+
+    on, err = held(obs)
+    speed = RobustSlidingObserver(plant, sample_time=T, P=box.P0, rho=(0.0, 0.0, 0.0, 0.0), **d.observer)
+    off, err_speed = held(speed)
+    assert on < 1.0 < off, (on, off)
+    assert err < 0.25 * err_speed and err < 0.5 * pd_err, (err, err_speed, pd_err)
+
+
+def test_adaptive_default_estimate_stays_physical_and_approaches_the_truth():
+    """(5.5.10) in the physical box's scale coordinates σ (P̂ = B σ̂): the plant is the model (σ = 1), P̂(0) has the
+    scales 1 ± spread/2. Along the run every P̂ equals B σ̂ with σ̂ in the scale box, M̂(q) ⪰ (1 - spread) M(q)
+    at the reference's configurations (positive definite: a physical arm), the estimate's Lyapunov term
+    ½ σ̃ᵀ Γ_σ⁻¹ σ̃ ends below its start (never above it but for round-off-sized steps in the first samples), and
+    the link error stays below half motor PD's."""
+    from flexarm.control.tracking import scale_coordinates
+
+    plant, ref, pd_err = case("so101")
+    law = AdaptiveObserverTracking.default(plant, sample_time=T, reference=ref)
+    box = law.default_box
+    B, s0, lo, hi = scale_coordinates(box)
+    assert law.scales is box and np.allclose(law.P0, B @ s0) and law.gamma.shape == s0.shape
+    # the fastest estimate direction along the reference converges at 1/t_f, none faster
+    rate = float(np.linalg.eigvals(np.diag(law.gamma) @ law.excitation).real.max())
+    assert rate == pytest.approx(1.0 / ref.duration, rel=1e-9)
+    res = fa.simulate(plant, law, ref, sample_time=T)
+    assert res.status == "ok"
+    S, P = np.asarray(res.internals["scales"]), np.asarray(res.internals["P_hat"])
+    assert np.allclose(P, S @ B.T, rtol=1e-12, atol=1e-12)
+    assert np.all(S >= lo - 1e-12) and np.all(S <= hi + 1e-12)
+    links, model = LinkModel(plant), LinkModel(plant)
+    qs = ref.sample(np.linspace(0.0, ref.duration, 5))["q"]
+    for Pk in P[:: max(1, len(P) // 8)]:
+        links.set(Pk)
+        for q in qs:
+            assert np.linalg.eigvalsh(links.mass(q) - (1 - box.spread) * model.mass(q)).min() > -1e-12
+    assert not np.allclose(S[-1], S[0])  # it adapts
+    V = 0.5 * np.sum((S - 1.0) ** 2 / law.gamma, axis=1)
+    assert V[-1] < V[0] and V.max() <= V[0] * (1 + 1e-5), (V[0], V.max(), V[-1])  # (the first samples: 2e-7)
+    assert float(np.max(res.metrics()["max_link_error_deg"])) < 0.5 * pd_err

@@ -68,6 +68,9 @@ from flexarm.signals import ReferenceSample
 THESIS_GAINS = {"K1": 1.0, "K2": 50.0, "K3_over_Ks": 5.0, "K4_over_Ks": 1.0}
 #: Observer gains of thesis 5.7.
 THESIS_OBSERVER = {"Q": 30.0, "lambda1": (0.01, 0.1), "gamma1": 200.0, "gamma2": 100.0}
+#: The adaptive default's Λ1 is at least this many times the velocity error its observer's model error
+#: forces on the sliding surface (:func:`mismatch_velocity`).
+LAMBDA1_MARGIN = 2.0
 
 
 def thesis_observer_gains(model, given=None) -> dict:
@@ -398,6 +401,75 @@ class ObserverTracking(_Tracking):
         self._set_diff_state(z[k + n:])
 
 
+def scale_coordinates(box):
+    """The linear map from a :class:`~flexarm.flexjoint.uncertainty.PhysicalBox`'s scales to P1 = [π_b; D].
+
+    P1(σ) = B σ with σ = (link scales, damping scales) and B = [[K π_a, 0], [0, diag(D_model)]]
+    (:meth:`PhysicalBox.parameters` is exactly this map); the columns of zero dampings (a zero-width
+    component, the truth's damping known to be zero) are left out.
+
+    Parameters
+    ----------
+    box : PhysicalBox
+
+    Returns
+    -------
+    B : (r + n, a) ndarray
+        The map [units of each parameter per unit scale].
+    sigma0 : (a,) ndarray
+        The scales of ``box.P0`` (dimensionless).
+    lower, upper : (a,) ndarray
+        The scale box [1 - spread, 1 + spread] (dampings: ± damping_spread), dimensionless.
+    """
+    atoms = np.asarray(box.atoms, dtype=float)
+    damping = np.asarray(box.damping, dtype=float)
+    r, a, n = atoms.shape[0], atoms.shape[1], damping.size
+    B = np.zeros((r + n, a + n))
+    B[:r, :a] = atoms
+    B[r:, a:] = np.diag(damping)
+    keep = np.concatenate([np.ones(a, dtype=bool), damping != 0.0])
+    sigma0 = np.concatenate([box.scales0, box.damping_scales0])[keep]
+    lower = np.concatenate([np.full(a, 1.0 - box.spread), np.full(n, 1.0 - box.damping_spread)])[keep]
+    upper = np.concatenate([np.full(a, 1.0 + box.spread), np.full(n, 1.0 + box.damping_spread)])[keep]
+    return B[:, keep], sigma0, lower, upper
+
+
+def mismatch_velocity(model, reference, box, Q, *, samples: int = 64) -> np.ndarray:
+    """The link velocity error [rad/s] per joint the sliding observer must carry on its surface when its link
+    model is ``box.P0`` and the truth anywhere in the box, along ``reference``.
+
+    On the sliding surface of (5.4.2) with a model error the reduced dynamics (5.4.4) read
+    M̂ x̃̇2 = -(Ĉ + Q) x̃2 + M̂ Δβ, and along the motion (q̈1 = the true acceleration) M̂ Δβ = Y_d(q1, q̇1, q̈1)
+    (P̂_obs - P) exactly (the same regressor as (5.2.3)); its quasi-steady value is x̃2 ≈ Q⁻¹ Y_d (P̂_obs - P).
+    P is linear in the box's scales, so the largest |·|_i over the box is attained at a vertex:
+
+        v_i = max_t Σ_a |(Y_d(t) B)_ia| (|σ0_a - 1| + spread_a) / Q_i,
+
+    t over ``samples`` instants of the reference (q1d, q̇1d, q̈1d), B and σ0 of :func:`scale_coordinates`.
+
+    Parameters
+    ----------
+    model : FlexibleJointArm
+    reference : Reference
+    box : PhysicalBox
+    Q : (n,)
+        The observer's Q of (5.4.4) [N m s/rad].
+    samples : int
+
+    Returns
+    -------
+    (n,) ndarray
+    """
+    B, sigma0, lower, upper = scale_coordinates(box)
+    dev = np.abs(sigma0 - 1.0) + 0.5 * (upper - lower)
+    rows = reference.sample(np.linspace(0.0, float(reference.duration), int(samples)))
+    need = np.zeros(model.n)
+    for q, dq, ddq in zip(rows["q"], rows["dq"], rows["ddq"], strict=True):
+        YB = model.link_regressor(q, dq, ddq, v_ref=dq, drop_zero=True) @ B
+        need = np.maximum(need, np.abs(YB) @ dev)
+    return need / np.broadcast_to(np.asarray(Q, dtype=float), (model.n,))
+
+
 # ============================================================================ 5.5: adaptive + robust observer
 class AdaptiveObserverTracking(ObserverTracking):
     """Adaptive tracking with the robust sliding observer, motor measurements only: (5.5.9), (5.5.10), (5.4.14).
@@ -410,14 +482,35 @@ class AdaptiveObserverTracking(ObserverTracking):
     so the estimates stay bounded whatever the observer errors (which the continuous proof assumes
     away). The analytic θ̇d includes the Y_d P̂̇ term. ``P_hat`` is logged.
 
+    **Physical coordinates** (``scales``, what :meth:`default` uses). With a
+    :class:`~flexarm.flexjoint.uncertainty.PhysicalBox` the law adapts the box's scale vector σ (one factor
+    per link's inertial parameters, one per non-zero link damping) instead of the r + n components of P:
+    P̂ = B σ̂ (:func:`scale_coordinates`) and
+
+        σ̂̇ = -Γ_σ Bᵀ Y_dᵀ ŝ_q,  σ̂ clipped to [1 - spread, 1 + spread],      i.e.  P̂̇ = -(B Γ_σ Bᵀ) Y_dᵀ ŝ_q.
+
+    This is (5.5.10) with M_p⁻¹ = B Γ_σ Bᵀ, positive semidefinite instead of definite: re-deriving (5.5.12)
+    with a truth P = B σ (A5.5 for the box: the truth is a physical arm of it) and the Lyapunov term
+    ½ (σ̂ - σ)ᵀ Γ_σ⁻¹ (σ̂ - σ) in place of ½ e_pᵀ M_p e_p, the cross term is (σ̂ - σ)ᵀ Bᵀ Y_dᵀ s_q = -e_pᵀ Y_dᵀ s_q,
+    cancelled exactly as in the print. Two properties the rectangular box lacks follow: every σ̂ in the
+    clip box is a physical arm (each link's pseudo-inertia scaled by σ_a > 0), so M̂ ⪰ (1 - spread) M_model
+    is positive definite at every configuration without the ``min_inertia`` step shortening (skipped);
+    and the estimate has a handful of well-scaled dimensionless coordinates instead of base parameters
+    whose magnitudes span many decades (a nearly singular base map, e.g. the SO-101's wrist, gives
+    components of ±68 kg m² that cancel in M), so the gradient is not dominated by directions the
+    reference hardly excites. ``scales`` is logged; the memory holds σ̂ and σ̂̇ instead of P̂ and P̂̇.
+
     Parameters (besides those of :class:`ObserverTracking`)
     ----------
     P0 : (r + n,)
-        Initial estimate P̂(0) (5.7: the "50 %" set).
+        Initial estimate P̂(0) (5.7: the "50 %" set); with ``scales``, that box's ``P0``.
     lower, upper : (r + n,)
         Known bounds of P (A5.5); P0 must lie inside.
     adaptation : float, (r + n,) or diagonal
-        Γ = M_p⁻¹ (5.7: 0.4 I).
+        Γ = M_p⁻¹ (5.7: 0.4 I); with ``scales``, Γ_σ [1/(N m)], a scalar or one per scale (σ̂̇ [1/s] per
+        unit of (Y_d B)ᵀ ŝ_q [N m rad/s]).
+    scales : PhysicalBox, optional
+        Adapt the physical scales of this box (see above) instead of P.
     observer : RobustSlidingObserver, optional
         Default: built on the model with link parameters P0 and ρ0..ρ3 from :func:`robust_bounds` over
         the box along ``configurations``.
@@ -441,21 +534,35 @@ class AdaptiveObserverTracking(ObserverTracking):
           with ±``spread`` per link (every link's inertial parameters scaled by one factor, the dampings by
           their own): ``lower``/``upper`` the exact range of [π_b; D] over it, P̂(0) = its ``P0``, the
           physical arm with scales 1 ± spread/2 alternating link by link.
-        * M̂ kept positive definite by the projection: ``min_inertia`` = ½ (1 - spread) min λmin(M) of the
-          model along the reference (the lightest arm of the box has at least (1 - spread) M), checked at
-          the reference's configurations.
-        * Γ per parameter so that each estimate moves at the rate 1/t_f (t_f the reference's duration):
-          with s_q ≈ (K2 + D + M K1)⁻¹ Y ΔP, Γ_k = 1 / (t_f · mean_t Σ_i Y_ik² / (K2 + D + M_ii K1)_i) along
-          q1d (unexcited parameters get the largest excited Γ).
+        * The estimate in the box's physical coordinates (``scales=box``, see the class docstring): σ̂(0) the
+          scales of P̂(0), M̂ ⪰ (1 - spread) M positive definite along any run by construction;
+          ``min_inertia`` = ½ (1 - spread) min λmin(M) of the model along the reference is kept as the
+          stated floor (checked for P̂(0) at the reference's configurations).
+        * Γ_σ = 1 / (t_f λmax(R)) I, R = mean_t (Y_d B)ᵀ (K2 + D + M_ii K1)⁻¹ (Y_d B) along q1d: with the link
+          loop's quasi-static s_q ≈ (K2 + D + M K1)⁻¹ Y_d B (σ̂ - σ) the estimate error obeys σ̃̇ ≈ -Γ_σ R σ̃, so
+          the best-excited direction converges at the rate 1/t_f and none faster (adaptation slower than
+          the loop, which is what makes the check of the frozen loop the relevant one). A gain per
+          parameter normalised by its own excitation, Γ_k = 1/(t_f R_kk), instead puts rates up to
+          dim(P)/t_f on the coupled directions and boosts the hardly excited components by 1/R_kk, where
+          the non-parametric part of ŝ_q (observer lag, sampling) drives them: on the SO-101 a third of the
+          base parameters reached the box's faces within the 1 s move and the error grew. ``law.excitation``
+          keeps R.
+        * Λ1 of the observer at least :data:`LAMBDA1_MARGIN` × :func:`mismatch_velocity`: the observer keeps
+          P̂(0) while the truth may be anywhere in the box, so on its sliding surface it must carry the
+          velocity error x̃2 ≈ Q⁻¹ Y_d (P̂(0) - P) (Remark 5.4.1 needs |x̃2i| < λ1i). Below that the
+          injection saturates at Λ1 and x̂1 settles off q1c by (Δβ - ω_o Λ1)/Γ2 (Γ2 = (0.02/T)² is
+          small), a position bias the law then tracks with: the SO-101's wrist_flex needs 0.53 rad/s where the
+          speed-based Λ1 gives 0.07, and ended 4.7 deg off (1.4 deg with the estimate held). Inside the
+          boundary layer φ = Λ1 τ_b the injection's slope Λ1/φ = 1/τ_b does not depend on Λ1, so the larger
+          Λ1 leaves the linearised loop where it is on the surface.
         * The adaptive structure of ``scenarios.ch5.r3_adaptive`` (:data:`DEFAULT_STRUCTURE`): (5.5.10)
           driven on the sliding surface (ŝ_q + w), held while the observer is off it, θ̇d without the Y_d P̂̇
           term; the observer keeps P̂(0) (following P̂ makes the sampled loop grow: radius 1.016 on the
-          SCARA) and, as in ``r3_adaptive``, ρ0..ρ3 = 0. The (5.5.6) bounds of the box are available
-          (:func:`~flexarm.observers.robust_bounds` over its physical arms, ``truths=box.sample(rng, 32)``:
-          none rejected) but the robust term (5.5.7), a second switch driven by the lagged surrogate w, makes
-          the sampled loop grow: radius 1.0005 on a UR5 with catalogue drives at the default ``t_layer``,
-          1.00025 on the so101 even with ``t_layer`` = 10 (where it cuts the so101's error 3.7 times). Pass
-          ``observer=RobustSlidingObserver(..., rho=...)`` to the constructor to use them.
+          SCARA) and, as in ``r3_adaptive``, ρ0..ρ3 = 0: the Λ1 above covers the box's Δβ in the sliding
+          injection, whose linearisation is the same, whereas the robust term (5.5.7), a second switch
+          driven by the lagged surrogate w, makes the sampled loop grow (radius 1.0005 on a UR5 with
+          catalogue drives at the default ``t_layer``). Pass ``observer=RobustSlidingObserver(..., rho=...)``
+          to the constructor to use it.
 
         Parameters
         ----------
@@ -481,20 +588,23 @@ class AdaptiveObserverTracking(ObserverTracking):
         qs = ri.configurations
         lam_min = min(float(np.linalg.eigvalsh(model.arm.M(q)).min()) for q in qs)
         min_inertia = 0.5 * (1.0 - box.spread) * lam_min
+        B = scale_coordinates(box)[0]
         kv = d.gains["K2"] + np.asarray(model.link_damping, float) + ri.link_inertia * d.gains["K1"]
-        energy = np.zeros(box.size)
-        for q, dq, ddq in zip(qs, *(reference.sample(np.linspace(0.0, reference.duration, qs.shape[0]))[k]
-                                   for k in ("dq", "ddq")), strict=True):
-            Y = model.link_regressor(q, dq, ddq, v_ref=dq, drop_zero=True)
-            energy += (Y**2 / kv[:, None]).sum(axis=0) / qs.shape[0]
-        excited = energy > 1e-12 * energy.max()
-        gamma = np.where(excited, 1.0 / (float(reference.duration) * np.where(excited, energy, 1.0)), 0.0)
-        gamma[~excited] = gamma[excited].max()
+        R = np.zeros((B.shape[1], B.shape[1]))
+        rows = reference.sample(np.linspace(0.0, reference.duration, qs.shape[0]))
+        for q, dq, ddq in zip(qs, rows["dq"], rows["ddq"], strict=True):
+            YB = model.link_regressor(q, dq, ddq, v_ref=dq, drop_zero=True) @ B
+            R += YB.T @ (YB / kv[:, None]) / qs.shape[0]
+        gamma = 1.0 / (float(reference.duration) * max(float(np.linalg.eigvalsh(R).max()), 1e-300))
+        obs_gains = dict(d.observer)
+        need = mismatch_velocity(model, reference, box, obs_gains["Q"])
+        obs_gains["lambda1"] = np.maximum(obs_gains["lambda1"], LAMBDA1_MARGIN * need)
         observer = RobustSlidingObserver(model, sample_time=d.sample_time, P=box.P0, rho=(0.0, 0.0, 0.0, 0.0),
-                                         **d.observer)
+                                         **obs_gains)
         law = cls(model, P0=box.P0, lower=box.lower, upper=box.upper, adaptation=gamma, **d.gains, observer=observer,
                   sample_time=d.sample_time, acceleration_feedback=0.0, min_inertia=min_inertia,
-                  consistency_configurations=qs[::max(1, qs.shape[0] // 4)], **cls.DEFAULT_STRUCTURE)
+                  consistency_configurations=qs[::max(1, qs.shape[0] // 4)], scales=box, **cls.DEFAULT_STRUCTURE)
+        law.excitation = R
         law.default_design, law.default_box = d, box
         return law
 
@@ -502,14 +612,27 @@ class AdaptiveObserverTracking(ObserverTracking):
                  sample_time=0.002, derivatives="analytic", acceleration_feedback: float = 1.0,
                  observer_follows_estimate: bool = False, configurations=None, rho=None, observer_gains=None,
                  adaptation_velocity: str = "observer", adapt_on_surface: bool = False, min_inertia=None,
-                 consistency_configurations=None, prediction_gain: float = 0.0, differentiate_estimate: bool = True):
+                 consistency_configurations=None, prediction_gain: float = 0.0, differentiate_estimate: bool = True,
+                 scales=None):
         lo, hi = parameter_box(model, lower, upper)
         P0 = np.asarray(P0, dtype=float)
         if P0.shape != lo.shape or not np.all(np.isfinite(P0)):
             raise ConfigError(f"P0 has shape {P0.shape}, expected {lo.shape}, finite")
         if np.any(P0 < lo) or np.any(P0 > hi):
             raise ConfigError("P0 must lie inside the bounds [lower, upper]")
-        size = lo.size
+        self.scales = scales
+        if scales is None:  # the estimate is P̂ itself, box [lower, upper]
+            self._basis = None
+            self._c0, self._c_lo, self._c_hi = P0.copy(), lo, hi
+        else:  # the estimate is the scale vector σ̂ of a PhysicalBox, P̂ = B σ̂
+            B, c0, c_lo, c_hi = scale_coordinates(scales)
+            if B.shape[0] != lo.size:
+                raise ConfigError(f"scales has {B.shape[0]} parameters, the model {lo.size}")
+            if not np.allclose(B @ c0, P0, rtol=1e-9, atol=1e-12 * max(1.0, float(np.abs(P0).max()))):
+                raise ConfigError("P0 must be the scales' initial estimate (PhysicalBox.P0) when scales is given")
+            self._basis, self._c0, self._c_lo, self._c_hi = B, c0, c_lo, c_hi
+            P0 = B @ c0  # P̂ is B σ̂ throughout (the same floating-point map as every later sample)
+        size = self._c0.size
         a = np.asarray(adaptation, dtype=float)
         if a.ndim == 2:
             if a.shape != (size, size) or np.any(a - np.diag(np.diag(a))):
@@ -518,7 +641,8 @@ class AdaptiveObserverTracking(ObserverTracking):
             a = np.diag(a).copy()
         a = np.broadcast_to(a, (size,)).copy() if a.ndim <= 1 and a.size in (1, size) else None
         if a is None or not np.all(np.isfinite(a)) or np.any(a <= 0):
-            raise ConfigError(f"adaptation must be finite and > 0, a scalar or one per parameter ({size}), "
+            what = "parameter" if scales is None else "scale"
+            raise ConfigError(f"adaptation must be finite and > 0, a scalar or one per {what} ({size}), "
                               f"got {adaptation!r}")
         self.lower, self.upper, self.gamma = lo, hi, a
         if adaptation_velocity not in ("observer", "surface"):
@@ -553,7 +677,9 @@ class AdaptiveObserverTracking(ObserverTracking):
         self.P0 = P0.copy()
         self.P_hat = P0.copy()
         self.follow = bool(observer_follows_estimate)
-        self._dP = np.zeros(size)
+        self._dP = np.zeros(P0.size)
+        self._c = self._c0.copy()  # the adapted coordinates: P̂ itself, or σ̂ (``scales``)
+        self._dc = np.zeros(size)
 
     @property
     def rho(self):
@@ -564,10 +690,11 @@ class AdaptiveObserverTracking(ObserverTracking):
         loop that :func:`flexarm.analysis.checked_law` linearises (see :mod:`flexarm.analysis.pre_run`).
 
         Everything else is the law itself: the same gains, observer, box projection and the same
-        :meth:`memory` layout (observer, held torque, differentiators, P̂, P̂̇). With Γ = 0 the step of
-        (5.5.10) is zero, so P̂(k+1) = P̂(k) exactly and P̂̇ = 0: the one-period map is block triangular
-        in P̂, whose r + n eigenvalues sit exactly at 1 (the check counts them as neutral estimate modes)
-        and those of P̂̇ at 0; the remaining ones are the loop with the parameters P̂(0). With Γ > 0
+        :meth:`memory` layout (observer, held torque, differentiators, P̂ and P̂̇, or σ̂ and σ̂̇ with ``scales``).
+        With Γ = 0 the step of (5.5.10) is zero, so the estimate stays exactly where it is and its rate is 0:
+        the one-period map is block triangular in the estimate, whose r + n (or dim σ) eigenvalues sit
+        exactly at 1 (the check counts them as neutral estimate modes) and those of its rate at 0; the
+        remaining ones are the loop with the parameters P̂(0). With Γ > 0
         instead, the slow coupling of the estimate to the loop moves them to 1 ± 1e-6 or so, which no
         margin can tell from a growing mode. Adaptation slower than the loop (Γ sets the rate 1/t_f,
         see :meth:`default`) is what makes the frozen loop the relevant one.
@@ -593,7 +720,17 @@ class AdaptiveObserverTracking(ObserverTracking):
         super().reset(t0, y, ref)
         self.P_hat = self.P0.copy()
         self._dP = np.zeros_like(self.P0)
+        self._c = self._c0.copy()
+        self._dc = np.zeros_like(self._c0)
         self.links.set(self.P_hat)
+
+    @property
+    def scale_estimate(self):
+        """σ̂, the link (and damping) scales the law adapts when built with ``scales`` (else None)."""
+        return None if self._basis is None else self._c.copy()
+
+    def _to_parameters(self, c):
+        return c if self._basis is None else self._basis @ c
 
     def _parameters(self):
         self.links.set(self.P_hat)
@@ -615,6 +752,8 @@ class AdaptiveObserverTracking(ObserverTracking):
 
     def _adapt(self, Y, s):
         self._log["P_hat"] = self.P_hat.copy()
+        if self._basis is not None:
+            self._log["scales"] = self._c.copy()
         obs = self.observer
         w = obs.velocity_error_surrogate()
         if self.adaptation_velocity == "surface":  # x2 = x̂2 + Λ1 sgn(x̃1) on the sliding surface (Remark 5.4.1)
@@ -623,31 +762,39 @@ class AdaptiveObserverTracking(ObserverTracking):
             s = s + self.prediction_gain * w
         if self.adapt_on_surface and np.any(np.abs(obs.q1c - obs.x1_hat) >= obs.phi):
             self._dP = np.zeros_like(self.P_hat)  # off the surface ŝ_q is no estimate of s_q: hold P̂
+            self._dc = np.zeros_like(self._c)
             return
-        dP = -self.gamma * (Y.T @ s)  # (5.5.10)
-        new = np.clip(self.P_hat + self.T * dP, self.lower, self.upper)
-        if self.min_inertia is not None:  # keep M̂ positive definite: shorten the step until it is
-            step = new - self.P_hat
+        g = Y.T @ s if self._basis is None else self._basis.T @ (Y.T @ s)  # Y_dᵀ ŝ_q, or Bᵀ Y_dᵀ ŝ_q
+        new = np.clip(self._c + self.T * (-self.gamma * g), self._c_lo, self._c_hi)  # (5.5.10), projected
+        if self.min_inertia is not None and self._basis is None:  # keep M̂ positive definite (shorter steps)
+            step = new - self._c
             for _ in range(4):
                 if self._consistent(new, obs.x1_hat):
                     break
                 step = 0.5 * step
-                new = self.P_hat + step
+                new = self._c + step
             else:
-                new = self.P_hat.copy()
-        self._dP = (new - self.P_hat) / self.T
-        self.P_hat = new
+                new = self._c.copy()
+        self._dc = (new - self._c) / self.T
+        self._c = new
+        P = self._to_parameters(new)
+        self._dP = (P - self.P_hat) / self.T
+        self.P_hat = P
 
     def memory(self):
-        return np.concatenate([super().memory(), self.P_hat, self._dP])
+        """(ObserverTracking's memory, the adapted coordinates P̂ or σ̂, their last rate)."""
+        return np.concatenate([super().memory(), self._c, self._dc])
 
     def set_memory(self, z):
         z = np.asarray(z, dtype=float)
-        size = self.P0.size
+        size = self._c0.size
         super().set_memory(z[:-2 * size])
-        self.P_hat = z[-2 * size:-size].copy()
-        self._dP = z[-size:].copy()
+        self._c = z[-2 * size:-size].copy()
+        self._dc = z[-size:].copy()
+        self.P_hat = self._to_parameters(self._c)
+        self._dP = self._to_parameters(self._dc)
 
 
-__all__ = ["THESIS_GAINS", "THESIS_OBSERVER", "AdaptiveObserverTracking", "FullStateTracking", "ObserverTracking",
-           "RobustBounds", "thesis_gains", "thesis_observer_gains"]
+__all__ = ["LAMBDA1_MARGIN", "THESIS_GAINS", "THESIS_OBSERVER", "AdaptiveObserverTracking", "FullStateTracking",
+           "ObserverTracking", "RobustBounds", "mismatch_velocity", "scale_coordinates", "thesis_gains",
+           "thesis_observer_gains"]

@@ -28,7 +28,14 @@ choices for any arm and derives every number per joint i from the model, T and t
    dampings; the law with its analytic θ̇d, θ̈d from the model jet, κ = 0) under a zero-order hold at T must
    have spectral radius below 1 - :data:`SLOW_FRACTION` min(K1) T (the designed slow mode is e^(-K1 T)),
    also with K1, K2 raised by :data:`GAIN_MARGIN`; while it does not, K1 and K2 of the joints that carry
-   the dominant eigenvector are lowered by :data:`REDUCTION` (after MAX_REDUCTIONS/2 steps K3, K4 too).
+   the dominant eigenvector are lowered by :data:`REDUCTION` (after MAX_REDUCTIONS/2 steps K3, K4 too),
+   K1 never below :data:`K1_MIN_RATE`/t_f (t_f the reference's duration; or its step-4 value if lower).
+   The floor: e_q = (p + K1)⁻¹ s_q, so K1 is the rate of the loop's slowest designed mode and a K1 lowered
+   towards 0 leaves a mode that the loop barely corrects within the move (the iiwa's joint 5, whose link
+   mode sqrt(Ks/m_eff) ≈ 2300 rad/s lies above the Nyquist rate at 2 ms, had its K1 lowered 20 times to
+   0.02 1/s: radius 1 - 4e-5, short of the check before the run, which asks each mode to decay by e within
+   10 t_f, i.e. K1 ≥ 0.1/t_f). The sampling problem of such a joint sits in K2 (the link damping fed
+   through θd and its analytic derivatives), which keeps being lowered; K1 = 0.2/t_f is twice that rate.
 6. The observer (:func:`flexarm.observers.defaults.observer_gains`) with the same ω_b.
 
 The whole loop (several joints, the observer, gravity) is then what :func:`flexarm.analysis.sampled_stability`
@@ -66,6 +73,8 @@ REDUCTION = 0.7
 MAX_REDUCTIONS = 40
 #: Lowest gain, relative to its natural unit (Jm/T for K4, m/T for K2, 1/T for K1, Ks for K3).
 FLOOR = 1e-4
+#: Step 5 never lowers K1 below this many 1/t_f (t_f the reference's duration), nor below its step-4 value.
+K1_MIN_RATE = 0.2
 
 
 def _law_matrix(law: str, M, Jm, Ks, D, Dm, K1, K2, K3, K4) -> np.ndarray:
@@ -230,11 +239,13 @@ def tracking_design(model, *, sample_time: float, reference, bandwidth: float | 
         return out, share
 
     radius, share = worst()
+    k1_min = np.minimum(K["K1"], K1_MIN_RATE / float(reference.duration))
     while radius > 1.0 - SLOW_FRACTION * float(K["K1"].min()) * T and steps.max() < MAX_REDUCTIONS:
         lower = share >= (0.5 if steps.max() < MAX_REDUCTIONS // 4 else 0.05)  # the joints carrying the mode
         steps[lower] += 1
         for key in ("K1", "K2"):
             K[key] = np.where(lower, REDUCTION * K[key], K[key])
+        K["K1"] = np.maximum(K["K1"], k1_min)
         for key in ("K3", "K4"):
             K[key] = np.where(lower & (steps > MAX_REDUCTIONS // 2), REDUCTION * K[key], K[key])
         radius, share = worst()
@@ -248,4 +259,4 @@ def tracking_design(model, *, sample_time: float, reference, bandwidth: float | 
     return TrackingDesign(law, K, obs, wb, derived, ri.link_inertia, ri.effective_inertia, radius, steps, T)
 
 
-__all__ = ["GAIN_MARGIN", "VELOCITY_BUDGET", "TrackingDesign", "loop_radius", "tracking_design"]
+__all__ = ["GAIN_MARGIN", "K1_MIN_RATE", "VELOCITY_BUDGET", "TrackingDesign", "loop_radius", "tracking_design"]
