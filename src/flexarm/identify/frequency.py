@@ -404,14 +404,22 @@ def receptance(M, Kg, Ks, Jm, Dm, D, frequency, sample_time: float | None) -> np
     Ks, Jm, Dm, D = (np.asarray(x, dtype=float) for x in (Ks, Jm, Dm, D))
     n = len(Ks)
     Mi = np.linalg.inv(M)
-    Z0, I = np.zeros((n, n)), np.eye(n)
     Kd = np.diag(Ks)
-    A = np.block([[Z0, I, Z0, Z0], [-Mi @ (Kg + Kd), -Mi * D[None, :], Mi @ Kd, Z0], [Z0, Z0, Z0, I],
-                  [Kd / Jm[:, None], Z0, -Kd / Jm[:, None], -np.diag(Dm / Jm)]])
+    A = np.zeros((4 * n, 4 * n))  # x = (q1, q̇1, q2, q̇2)
+    i0, i1, i2, i3 = (slice(k * n, (k + 1) * n) for k in range(4))
+    A[i0, i1] = A[i2, i3] = np.eye(n)
+    A[i1, i0] = -Mi @ (Kg + Kd)
+    A[i1, i1] = -Mi * D[None, :]
+    A[i1, i2] = Mi * Ks[None, :]
+    A[i3, i0] = Kd / Jm[:, None]
+    A[i3, i2] = -Kd / Jm[:, None]
+    A[i3, i3] = -np.diag(Dm / Jm)
+    B = np.zeros((4 * n, n))
+    B[i3] = np.diag(1.0 / Jm)
     w = 2 * np.pi * np.asarray(frequency, dtype=float)
     lam, V = np.linalg.eig(A)
-    CV = V[2 * n:3 * n]  # (n, 4n): the q2 rows
-    WB = np.linalg.solve(V, np.vstack([Z0, Z0, Z0, np.diag(1.0 / Jm)]))  # (4n, n)
+    CV = V[i2]  # (n, 4n): the q2 rows
+    WB = np.linalg.solve(V, B)  # (4n, n)
     if sample_time is None:
         d = 1.0 / (1j * w[:, None] - lam[None, :])
     else:
@@ -549,14 +557,30 @@ def frequency_fit(data, arm, *, inertia: str = "fit", responses=None, start: dic
             out.append(1.0 / np.maximum(sig, 1e-9 * np.abs(fr.Q2).max()))
         return out
 
-    def residual(x, layout, weights):
+    def residual_of(x, layout, weights, c):
         Jm, Ks, Dm, D, Ms = layout.unpack(x, scale, M_prior)
-        out = []
-        for c, fr in enumerate(responses):
-            G = receptance(Ms[c], Kg[c], Ks, Jm, Dm, D, fr.frequency, T)
-            e = (fr.Q2 - np.einsum("lij,lj->li", G, fr.U)) * weights[c]
-            out += [e.real.ravel(), e.imag.ravel()]
-        return np.concatenate(out)
+        fr = responses[c]
+        G = receptance(Ms[c], Kg[c], Ks, Jm, Dm, D, fr.frequency, T)
+        e = (fr.Q2 - np.einsum("lij,lj->li", G, fr.U)) * weights[c]
+        return np.concatenate([e.real.ravel(), e.imag.ravel()])
+
+    def residual(x, layout, weights):
+        return np.concatenate([residual_of(x, layout, weights, c) for c in range(len(responses))])
+
+    def jacobian(x, layout, weights):
+        # forward differences (the step of scipy's "2-point"); the inertia of pose c moves only pose c's rows
+        base = [residual_of(x, layout, weights, c) for c in range(len(responses))]
+        edges = np.cumsum([0] + [len(b) for b in base])
+        J = np.zeros((edges[-1], x.size))
+        per = len(layout.tri[0])
+        for k in range(x.size):
+            h = np.sqrt(np.finfo(float).eps) * max(1.0, abs(x[k]))
+            xk = x.copy()
+            xk[k] += h
+            poses = range(len(responses)) if k < 4 * n else [(k - 4 * n) // per]
+            for c in poses:
+                J[edges[c]:edges[c + 1], k] = (residual_of(xk, layout, weights, c) - base[c]) / h
+        return J
 
     # stage 1: the drives with the prior inertia; stage 2 (inertia="fit"): everything
     lay1 = _Layout(n, len(responses), False)
@@ -587,19 +611,18 @@ def frequency_fit(data, arm, *, inertia: str = "fit", responses=None, start: dic
             lb = np.concatenate([lb, np.full(layout.size() - lb.size, -np.inf)])
         weights = make_weights(x, layout)
         with threadpool_limits(1):  # small dense products: BLAS threads only contend
-            sol = scipy.optimize.least_squares(residual, x, args=(layout, weights), bounds=(lb, np.inf),
-                                               max_nfev=max_nfev, method="trf")
+            sol = scipy.optimize.least_squares(residual, x, jac=jacobian, args=(layout, weights),
+                                               bounds=(lb, np.inf), max_nfev=max_nfev, method="trf")
         x, nfev = sol.x, nfev + sol.nfev
     Jm, Ks, Dm, D, Ms = layout.unpack(sol.x, scale, M_prior)
     # standard deviations from the Jacobian (in the fitted variables, then to the physical ones)
-    J = sol.jac
+    J = np.asarray(sol.jac)
     dof = max(len(sol.fun) - J.shape[1], 1)
     s2 = float(sol.fun @ sol.fun) / dof
-    try:
-        cov = np.linalg.pinv(J.T @ J) * s2
-        sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    except np.linalg.LinAlgError:  # pragma: no cover
-        sd = np.full(J.shape[1], np.nan)
+    with threadpool_limits(1):
+        _, sv, Vt = np.linalg.svd(J, full_matrices=False)
+    keep = sv > sv[0] * 1e-12
+    sd = np.sqrt(s2 * np.sum((Vt[keep] / sv[keep, None]) ** 2, axis=0))  # sqrt diag of σ̂² (JᵀJ)⁺
     std = np.concatenate([Jm * sd[:n], Ks * sd[n:2 * n], scale["Dm"] * sd[2 * n:3 * n], scale["D"] * sd[3 * n:4 * n]])
     values = np.concatenate([Ks, Jm, Dm, D])
     std = np.concatenate([std[n:2 * n], std[:n], std[2 * n:3 * n], std[3 * n:4 * n]])
@@ -607,7 +630,7 @@ def frequency_fit(data, arm, *, inertia: str = "fit", responses=None, start: dic
     prefix = {"stiffness": "Ks", "rotor_inertia": "Jm", "motor_damping": "Dm", "link_damping": "D"}
     names = tuple(f"{prefix[g]}{j + 1}" for g in groups for j in range(n))
     glist = tuple(g for g in groups for _ in range(n))
-    cond = float(np.linalg.cond(J)) if J.size else float("nan")
+    cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
     settings = {"configurations": [fr.configuration.tolist() for fr in responses], "inertia": inertia,
                 "link_inertia": [M.tolist() for M in Ms], "link_inertia_seen": [np.diag(M).tolist() for M in Ms],
                 "residual_rms": float(np.sqrt(np.mean(sol.fun ** 2))), "status": "ok" if sol.success else sol.message,
