@@ -27,9 +27,10 @@ which the elastic joints shape with an anti-resonance and a resonance per joint.
    is discretised exactly for the zero-order-held torque (G_d(z) = C (zI - A_d)⁻¹ B_d, A_d = e^{A T}) and
    fitted to every line of every configuration by weighted nonlinear least squares
    (``scipy.optimize.least_squares``, output error Q2 - G_d U per motor, each weighted by its standard
-   deviation across the periods). Unknowns: Jm, Ks, Dm, D per joint (common to all configurations) and,
-   with ``inertia="fit"`` (default), the whole link inertia matrix M(q0) of each configuration (started from
-   the prior ``arm``; K_g comes from it).
+   deviation sqrt(σ_Q,i² + Σ_m |G_im|² σ_U,m²), the noise levels σ from the spread across the periods, G of
+   the current estimate; each Ks first swept over 1/8 .. 8 × its start). Unknowns: Jm, Ks, Dm, D per joint
+   (common to all configurations) and, with ``inertia="fit"`` (default), the whole link inertia matrix M(q0)
+   of each configuration (started from the prior ``arm``; K_g comes from it).
 
    For one joint alone (n = 1, link inertia m) the receptance has the anti-resonance ω_a² = (Ks + K_g)/m and
    the resonance ω_r² ≈ Ks (1/m + 1/Jm) (K_g = 0: exactly), its mobility tends to 1/(Jm s) above the resonance,
@@ -39,12 +40,14 @@ which the elastic joints shape with an anti-resonance and a resonance per joint.
 
 What is identifiable from motor data only (q2 and u, the arm at rest):
 
-* **exactly** (the linearised model is exact for the small excitation): Jm and Ks per joint, Dm per joint,
-  and M(q0) at each configuration, the link inertia *seen* by the drives (its diagonal M_jj(q0) is the
-  "link-side inertia seen" of each joint; with ``inertia="given"`` M is taken from ``arm`` instead);
-* **poorly**: the link damping D (only through the width of the lightly damped anti-resonance; returned,
-  not part of the stated tolerances), and K_g (kept from the prior arm: it only shifts the anti-resonances
-  by K_g/Ks, well below 1 % on the catalog arms);
+* **well** (the linearised model is exact for the small excitation; recovered to 1e-6 from the model's own
+  responses, to < 1 % from 3 s per pose of realistic data): Jm and Ks per joint, and M(q0) at each
+  configuration, the link inertia *seen* by the drives (its diagonal M_jj(q0) is the "link-side inertia seen"
+  of each joint; with ``inertia="given"`` M is taken from ``arm`` instead, and an error in it goes into Ks);
+* **poorly**: the dampings Dm and D (identifiable in the model, but they only widen lightly damped peaks:
+  Dm ω is about 1 % of Jm ω² at the resonances, so the torque noise leaves them 10-50 % uncertain; returned,
+  not part of the stated tolerances), and K_g (kept from the prior arm: it shifts the anti-resonances by
+  K_g/Ks, below 1 % on the catalog arms);
 * **not** from these experiments: the link base parameters π_b beyond M(q0) at the tested poses (no motion,
   so no gravity or Coriolis information), Coulomb friction (a small excitation at rest sticks or
   dithers, it is not linear), and anything about the link *position* (q1 is never measured; the static
