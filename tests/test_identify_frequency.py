@@ -182,3 +182,16 @@ def test_frequency_route_refuses_bad_input(scara):
         fq.frequency_fit(_fake(scara, 1), scara.arm, inertia="guess")
     with pytest.raises(ConfigError, match="configurations must have shape"):
         fq.run_frequency_experiment(scara, [[0.0, 0.0, 0.0]])
+
+
+def test_scara_ideal_sensing_default_poses(scara):
+    """Ideal sensors and no torque noise on the default poses (seed 0): only the simulation's own departures from
+    the linearised model (the quadratic velocity terms, the transient left after one period) remain, so Ks and
+    Jm come back within 0.5 % (seen 0.05 %, 0.03 %; this case once went to a wrong minimum when the noiseless
+    weights were relative per motor and line)."""
+    from flexarm.identify.report import simulated_frequency_chain
+
+    rep = simulated_frequency_chain(scara, exact=True)
+    err = rep.relative_error
+    assert max(err["stiffness"]) < 5e-3 and max(err["rotor_inertia"]) < 5e-3, err
+    assert max(max(m) for m in err["link_inertia_seen"]) < 0.02, err["link_inertia_seen"]

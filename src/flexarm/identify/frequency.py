@@ -555,8 +555,9 @@ def frequency_fit(data, arm, *, inertia: str = "fit", responses=None, start: dic
             G = receptance(Ms[c], Kg[c], Ks, Jm, Dm, D, fr.frequency, T)
             su, sq = noise[c]
             var = sq[None, :] ** 2 + (np.abs(G) ** 2) @ (su ** 2)
-            # floors: noiseless data (1e-4 of |Q2|) and 1e-9 of the experiment's largest |Q2|
-            sig = np.maximum(np.sqrt(var), 1e-4 * np.abs(fr.Q2))
+            # floors: noiseless data (1e-4 of the largest |Q2| of the line: a relative floor per motor would
+            # weigh a coupling response that crosses zero without bound) and 1e-9 of the experiment's largest
+            sig = np.maximum(np.sqrt(var), 1e-4 * np.abs(fr.Q2).max(axis=1, keepdims=True))
             out.append(1.0 / np.maximum(sig, 1e-9 * np.abs(fr.Q2).max()))
         return out
 
