@@ -1,12 +1,23 @@
-"""Every notebook executes top to bottom, and notebooks are kept in git with their outputs cleared."""
+"""Every notebook executes top to bottom, and notebooks are kept in git with their outputs cleared.
+
+The notebooks are executed by tests/_notebook_runner.py, started in the background by tests/conftest.py
+as soon as these tests are collected (the notebooks run on the second core while the rest of the suite
+runs); each test waits for its notebook's result. Run alone (no background runner), a test executes its
+notebook itself with the same runner code.
+"""
 
 from __future__ import annotations
 
+import json
+import sys
+import time
 from pathlib import Path
 
 import nbformat
 import pytest
-from nbclient import NotebookClient
+
+sys.path.insert(0, str(Path(__file__).parent))
+import _notebook_runner  # tests/ is not a package: the runner is imported by path
 
 NOTEBOOKS = sorted((Path(__file__).parents[1] / "notebooks").glob("*.ipynb"))
 
@@ -23,8 +34,29 @@ def test_outputs_are_cleared_in_git(path):
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_executes(path):
-    nb = nbformat.read(path, as_version=4)
-    NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}).execute()
-    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"]
-    assert not errors
+def test_notebook_executes(path, tmp_path, notebook_run):
+    status = _background_result(path, notebook_run) if notebook_run else _notebook_runner.run(path, tmp_path)
+    assert status["exception"] is None, f"{path.name}: {status['exception']}"
+    assert not status["errors"], f"{path.name}: {status['errors']}"
+    nb = nbformat.read(notebook_run.get("out", tmp_path) / f"{path.stem}.ipynb", as_version=4)
+    code = [c for c in nb.cells if c.cell_type == "code"]
+    assert code and all(c.execution_count for c in code), f"{path.name}: not every code cell ran"
+    print(f"\n{path.name} executed in {status['elapsed']:.0f} s")
+
+
+#: How long a test waits for the background runner to finish its notebook [s] (each cell has 600 s).
+WAIT_S = 1800
+
+
+def _background_result(path: Path, run: dict) -> dict:
+    """The background runner's status of ``path`` once written; fails if the runner died before it."""
+    proc, done = run["process"], run["out"] / f"{path.stem}.json"
+    deadline = time.monotonic() + WAIT_S
+    while not done.exists():
+        if proc.poll() is not None and not done.exists():
+            log = run["log"].read_text(encoding="utf-8", errors="replace")[-4000:]
+            pytest.fail(f"the notebook runner exited ({proc.returncode}) before {path.name}: {log}")
+        if time.monotonic() > deadline:
+            pytest.fail(f"{path.name} did not finish within {WAIT_S} s in the background runner")
+        time.sleep(0.2)
+    return json.loads(done.read_text(encoding="utf-8"))
