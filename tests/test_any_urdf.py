@@ -41,14 +41,9 @@ QUICK = ("so101",)
 #: 2026-12-16; each message names the law, the dominant joint, the radius and the largest stable setting).
 #: Marked xfail (not strict: a fix shows as XPASS) so that the open acceptance items stay visible.
 KNOWN_REFUSALS = {
-    "ur10": "h2_rigid, hinf_rigid: radius 0.99985 at 3.6 rad/s (limit 0.9998; wrist_1)",
-    "xarm7": "h2/hinf_rigid: 0.99987 (joint7)",
-    "tests/robots/kinova_gen3_lite/gen3_lite.urdf": "hinf_flexible: radius 1.0046 at 61 rad/s, > 1 down to the "
-                                                    "floor (joint_2: no sampled-stable motor gain even alone)",
-    "tests/robots/kinova_gen3_2f85/gen3_2f85.urdf": "hinf_flexible: radius 1.0037 at 50 rad/s, > 1 down to "
-                                                    "the floor",
-    "tests/robots/iiwa14/iiwa14_no_collision.urdf": "h2_rigid: radius 1.0010 at 5.5 rad/s and above 1 down to the "
-                                                    "floor (iiwa_joint_5; measured with the working tree of 18:29)",
+    "tests/robots/iiwa14/iiwa14_no_collision.urdf": "tracking_full_state: radius 0.99996 at 250 rad/s, short of the "
+                                                    "margin down to the floor (iiwa_joint_5; h2_rigid, hinf_rigid "
+                                                    "pass since 20:00: 0.99819 at 22.5 rad/s)",
 }
 
 
