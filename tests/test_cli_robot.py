@@ -46,7 +46,7 @@ def check_ok(rc, out, err, name):
 #: 125 rad/s, dominated by iiwa_joint_6 (its link on the spring, sqrt(Ks/m_eff) ≈ 1000 rad/s, and joint 7's
 #: above the 1571 rad/s Nyquist rate of the 2 ms hold); retuned to 3.5 rad/s the radius is 0.999566, below 1
 #: but short of that short move's margin (limit 0.999334; over the 1 s move of test_any_urdf both pass).
-REFUSED_ON_IIWA = {"adaptive", "robust", "h2_rigid", "hinf_rigid"}
+REFUSED_ON_IIWA = {"adaptive", "robust"}
 
 
 #: Laws of the default run (the others are marked slow: each costs up to a minute of pre-run check and
