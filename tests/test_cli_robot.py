@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexarm.cli import folder_name, law_names, main
+from flexarm.cli import DEFAULT_MOVE_DURATION, folder_name, law_names, main
 from flexarm.sim import Result
 
 ROBOTS = Path(__file__).parent / "robots"
@@ -39,14 +39,10 @@ def check_ok(rc, out, err, name):
     return metrics
 
 
-#: Laws whose default construction the pre-run check still refuses on the iiwa (exit 2, one line naming the
-#: law, the joint and the settings tried) as of this test's writing: the default constructions are
-#: #16 item 2's work, not the CLI's.
-#: adaptive, robust (measured 2026-12-16, the CLI's 0.3 s septic move of 0.4 rad): radius 1.23 at the derived
-#: 125 rad/s, dominated by iiwa_joint_6 (its link on the spring, sqrt(Ks/m_eff) ≈ 1000 rad/s, and joint 7's
-#: above the 1571 rad/s Nyquist rate of the 2 ms hold); retuned to 3.5 rad/s the radius is 0.999566, below 1
-#: but short of that short move's margin (limit 0.999334; over the 1 s move of test_any_urdf both pass).
-REFUSED_ON_IIWA = {"adaptive", "robust"}
+#: On the 0.3 s move the quick set runs, adaptive and robust are refused on the iiwa (measured 2026-12-16:
+#: retuned to 3.5 rad/s the radius is 0.999566, short of that short move's margin exp(-T/(10·0.3 s)) =
+#: 0.999334; iiwa_joint_6's link mode on its spring is ≈ 1000 rad/s, joint 7's above the 1571 rad/s Nyquist
+#: rate of the 2 ms hold): the slow set runs every law on the CLI's default 1.5 s move, where all pass.
 
 
 #: Laws of the default run (the others are marked slow: each costs up to a minute of pre-run check and
@@ -55,22 +51,22 @@ QUICK_LAWS = ("pd", "pd_gravity", "tracking_observer")
 
 
 def _law_param(law):
-    marks = [] if law in QUICK_LAWS else [pytest.mark.slow]
-    if law in REFUSED_ON_IIWA:  # not strict: a default construction that starts passing shows as XPASS
-        marks.append(pytest.mark.xfail(strict=False, reason="default construction refused by the pre-run "
-                                                            "check on iiwa14 (#16 item 2)"))
-    return pytest.param(law, marks=marks)
+    return pytest.param(law, marks=[] if law in QUICK_LAWS else [pytest.mark.slow])
 
 
 @pytest.mark.parametrize("law", [_law_param(law) for law in law_names()])
 def test_every_registered_law_runs_on_a_vendored_urdf(law, tmp_path, capsys):
     """The acceptance run of issue 16: a public 7-DOF arm flexarm does not ship, meshes not vendored,
     default drives, default construction + pre-run check, default reference (a joint move)."""
-    rc, out, err = run(["run", "--robot", str(IIWA), "--controller", law, "--no-meshes", "--duration", "0.3",
+    # the quick set on a 0.3 s move (its margin exp(-T/(10·0.3 s)) is the stricter one); the slow set on the
+    # CLI's own default reference (the 1.5 s move), exactly what a user's first command runs
+    duration = ["--duration", "0.3"] if law in QUICK_LAWS else []
+    rc, out, err = run(["run", "--robot", str(IIWA), "--controller", law, "--no-meshes", *duration,
                         "--out", str(tmp_path), *QUIET], capsys)
     name = f"iiwa14_no_collision_{law}_move"
     m = check_ok(rc, out, err, name)
-    assert len(m["max_link_error_deg"]) == 7 and m["duration"] == pytest.approx(0.3)
+    assert len(m["max_link_error_deg"]) == 7
+    assert m["duration"] == pytest.approx(0.3 if duration else DEFAULT_MOVE_DURATION)
     res = Result.load(tmp_path / name / "result.npz")
     assert res.metrics() == m and res.meta["sample_time"] == 0.002
     assert sorted(p.name for p in tmp_path.iterdir()) == [".flexarm.lock", name]
