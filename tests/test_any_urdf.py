@@ -33,9 +33,8 @@ CATALOG_ARMS = ("panda", "ur5", "ur10", "z1", "xarm7", "so101", "kinova")
 VENDORED = tuple(sorted(str(p.relative_to(ROBOTS.parent.parent)) for p in ROBOTS.glob("*/*.urdf")))
 ARMS = CATALOG_ARMS + VENDORED
 #: The arm of the default run: each arm takes 40-120 s of CPU (the laws, their checks and retunes, the
-#: runs); the other arms are marked ``slow`` (about 15 min in all). At T = 2 ms the slow set still has
-#: refusals of the check (hinf_flexible on panda, ur10, xarm7, gen3_lite; adaptive/robust on xarm7, iiwa14;
-#: h2/hinf_rigid on ur10, xarm7): see the coordinator's report.
+#: runs); the other arms are marked ``slow`` (about 15 min in all, ``pytest -m slow tests/test_any_urdf.py``).
+#: The refusals the slow set still has are listed in :data:`KNOWN_REFUSALS`.
 QUICK = ("so101",)
 #: Arms on which the check before the run still refuses some default constructions at T = 2 ms (measured
 #: 2026-12-16; each message names the law, the dominant joint, the radius and the largest stable setting).
