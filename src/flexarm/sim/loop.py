@@ -212,7 +212,8 @@ class ClosedLoop:
     def law(self, t: float, y: dict, r, *, first: bool) -> np.ndarray:
         """u = controller(t, Measurement of ``y``, r) [N m] (n,), float64, checked for shape; ``y`` holds
         exactly the declared signals (read-only arrays). At the first sample the law is reset first."""
-        meas = measurement(t, y, self.ctl_name)
+        meas = _new(Measurement)  # = measurement(t, y, name), inline: this is the hot path of every run
+        meas.__dict__ = {"t": t, "values": y, "source": self.ctl_name, **y}
         if first:
             self.controller.reset(t, meas, r)
         u = as_torque(self.controller(t, meas, r), self.ctl_name)
