@@ -28,6 +28,7 @@ from __future__ import annotations
 import functools
 import math
 import re
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -130,6 +131,31 @@ class BaseParameters:
     def reduce(self, Y: np.ndarray) -> np.ndarray:
         """Full regressor (n, p) -> base regressor (n, r)."""
         return Y[:, self.columns]
+
+
+@dataclass(frozen=True)
+class SelfDistance:
+    """What :meth:`RigidArm.self_collision_distance` found at P configurations.
+
+    Attributes
+    ----------
+    minimum : ndarray, shape (P,)
+        Smallest signed distance [m] between the collision hulls of non-adjacent links (< 0: overlap).
+    pair : tuple of (str, str), length P
+        The links attaining ``minimum`` at each configuration.
+    distances : ndarray, shape (P, K)
+        Every checked pair's distance [m].
+    pairs : tuple of (str, str), length K
+        The checked pairs (:attr:`RigidArm.self_collision_pairs`).
+    single : bool
+        True when one configuration (n,) was given.
+    """
+
+    minimum: np.ndarray
+    pair: tuple
+    distances: np.ndarray
+    pairs: tuple
+    single: bool = False
 
 
 _SENSOR_WORDS = frozenset({"camera", "cam", "optical", "sensor", "imu", "lidar", "laser", "depth", "infra", "rgb",
@@ -267,6 +293,8 @@ class RigidArm:
         self.load_notices: tuple[str, ...] = ()
         #: Links drawn as stand-in shapes because their mesh files were missing.
         self.placeholder_links: tuple[str, ...] = ()
+        #: Links whose collision mesh files were missing (left out of ``collision_model``).
+        self.missing_collision_links: tuple[str, ...] = ()
         self.pi = np.concatenate([model.inertias[j].toDynamicParameters() for j in range(1, model.njoints)])
         self.parameter_names = tuple(f"{k}{j}" for j in range(1, model.njoints) for k in PARAMETER_KINDS)
         self._check_mass()
@@ -539,6 +567,122 @@ class RigidArm:
         """Collision geometry (built on first access)."""
         return self._geometry[1]
 
+    # ----------------------------------------------------------------- self-collision distance
+    @functools.cached_property
+    def _self_collision(self) -> tuple:
+        """(GeometryModel of convex hulls with the checked pairs, ((link a, link b), ...), notice or None)."""
+        import coal
+
+        source = self.collision_model
+        if source.ngeoms == 0:
+            return None, (), (f"{self.name}: no collision geometry (the URDF has no <collision> elements, or the "
+                              "arm was not loaded from a URDF): self-collision distances are not available")
+        hulls = pin.GeometryModel()
+        for g in source.geometryObjects:
+            shape = g.geometry
+            if isinstance(shape, coal.BVHModelBase):
+                shape.buildConvexRepresentation(False)
+                shape = shape.convex
+            hulls.addGeometryObject(pin.GeometryObject(g.name, g.parentJoint, g.parentFrame, g.placement, shape))
+        bearing = {g.parentJoint for g in hulls.geometryObjects}
+        parents = list(self.model.parents)
+
+        def carrier(j):  # the nearest ancestor joint whose body carries collision geometry (0: the base)
+            j = parents[j]
+            while j != 0 and j not in bearing:
+                j = parents[j]
+            return j
+
+        names = []
+        for a in range(hulls.ngeoms):
+            for b in range(a + 1, hulls.ngeoms):
+                ja, jb = hulls.geometryObjects[a].parentJoint, hulls.geometryObjects[b].parentJoint
+                if ja == jb or carrier(ja) == jb or carrier(jb) == ja:
+                    continue
+                hulls.addCollisionPair(pin.CollisionPair(a, b))
+                names.append(tuple(self.model.frames[hulls.geometryObjects[k].parentFrame].name for k in (a, b)))
+        notice = None
+        if not names:
+            notice = (f"{self.name}: no pair of non-adjacent links carries collision geometry: self-collision "
+                      "distances are not available")
+        elif self.missing_collision_links:
+            notice = (f"{self.name}: the collision meshes of link(s) {list(self.missing_collision_links)} are "
+                      "missing (check_meshes=False): those links are left out of the self-collision distances")
+        return (hulls if names else None), tuple(names), notice
+
+    @property
+    def self_collision_pairs(self) -> tuple[tuple[str, str], ...]:
+        """The (link, link) pairs :meth:`self_collision_distance` checks, one per pair of collision bodies
+        (empty when there are none; see :attr:`self_collision_notice`). Builds the collision geometry."""
+        return self._self_collision[1]
+
+    @property
+    def self_collision_notice(self) -> str | None:
+        """Why self-collision distances are unavailable or incomplete (no collision geometry, no
+        non-adjacent pair, missing collision meshes), or None when every link's collision geometry is checked."""
+        return self._self_collision[2]
+
+    def self_collision_distance(self, q) -> SelfDistance | None:
+        """Minimum distance between the collision bodies of non-adjacent links at configurations ``q``.
+
+        Each collision body is replaced by its convex hull (a mesh by the hull of its vertices, primitives
+        as they are), so the distance is signed: negative is the penetration depth of two overlapping hulls,
+        and a hull never lies inside its mesh's surface, so the distance never exceeds the meshes' (it is
+        conservative). Pairs of links adjacent in the kinematic tree are excluded, since their meshes touch by
+        construction at the joint: bodies on the same moving joint (links rigidly attached through fixed or
+        locked joints) and bodies on a joint and on its parent joint, where joints whose links carry no
+        collision geometry are skipped when finding the parent (and the base counts as the parent of the
+        first joints). Every other pair is checked; an SRDF's disabled pairs are not read.
+
+        Parameters
+        ----------
+        q : array_like, shape (n,) or (P, n)
+            Joint coordinates [rad or m].
+
+        Returns
+        -------
+        SelfDistance or None
+            ``minimum`` (P,) [m] and the ``pair`` of links attaining it at each configuration, ``distances``
+            (P, K) [m] for the K :attr:`self_collision_pairs`. None, with a warning giving the reason
+            (:attr:`self_collision_notice`), when the arm has no collision geometry or no non-adjacent pair
+            carries any; when some collision meshes are missing the distances of the others are returned and
+            the warning names the links left out.
+
+        Notes
+        -----
+        About 1 ms per configuration on panda (75 pairs of hulls): evaluate it on a coarse grid.
+        """
+        hulls, names, notice = self._self_collision
+        if notice is not None:
+            warnings.warn(f"flexarm: {notice}", UserWarning, stacklevel=2)
+        if hulls is None:
+            return None
+        Q = np.asarray(q, dtype=float)
+        single = Q.ndim == 1
+        Q = np.atleast_2d(Q)
+        if Q.ndim != 2 or Q.shape[1] != self.n:
+            raise ConfigError(f"q has shape {np.shape(q)}, expected ({self.n},) or (P, {self.n})")
+        data, gdata = self.model.createData(), pin.GeometryData(hulls)
+        D = np.empty((len(Q), len(names)))
+        for k, qk in enumerate(Q):
+            pin.computeDistances(self.model, data, hulls, gdata, self.config(qk))
+            D[k] = [r.min_distance for r in gdata.distanceResults]
+        idx = np.argmin(D, axis=1)
+        return SelfDistance(D[np.arange(len(Q)), idx], tuple(names[i] for i in idx), D, names, single)
+
+    def joints_between(self, frame_a: str, frame_b: str) -> np.ndarray:
+        """Indices into q (ascending) of the joints on the kinematic-tree path between two frames (links):
+        exactly the joints whose motion changes their relative placement."""
+        def chain(fid):
+            j, out = self.model.frames[fid].parentJoint, []
+            while j != 0:
+                out.append(j)
+                j = self.model.parents[j]
+            return set(out)
+
+        ca, cb = chain(self._frame_id(frame_a)), chain(self._frame_id(frame_b))
+        return np.array(sorted(self.model.idx_vs[j] for j in ca ^ cb), dtype=int)
+
     # ----------------------------------------------------------------- modified arms
     def with_dynamic_parameters(self, pi, *, name: str | None = None) -> RigidArm:
         """The same kinematics with other inertial parameters π (p,) (e.g. an estimated model).
@@ -582,8 +726,10 @@ class RigidArm:
         return self._derived(model, name or f"{self.name}+{mass:g}kg@{frame}")
 
     def _derived(self, model: pin.Model, name: str | None) -> RigidArm:
-        return RigidArm(model, name=name or self.name, ee_frame=self.ee_frame, damping=self.damping.copy(),
-                        geometry=self._geometry_factory, source=self.source)
+        arm = RigidArm(model, name=name or self.name, ee_frame=self.ee_frame, damping=self.damping.copy(),
+                       geometry=self._geometry_factory, source=self.source)
+        arm.missing_collision_links = self.missing_collision_links
+        return arm
 
     def copy(self) -> RigidArm:
         """An independent arm (own ``pin.Data``) sharing the model: safe to use from another thread."""

@@ -7,7 +7,8 @@ Design -> experiment -> estimate -> validate:
                                    CSV / Parquet :func:`load`, ROS 2 bags :func:`load_bag`,
                                    :meth:`IdentificationData.save`
 :mod:`.excitation`                 :class:`FourierExcitation` (a flexarm reference), :func:`design_excitation`
-                                   (Swevers et al. 1997: κ of the stacked base regressor within the limits)
+                                   (Swevers et al. 1997: κ or the D-criterion of the stacked base regressor
+                                   within the limits and a self-collision margin)
 :mod:`.experiment`                 :func:`run_experiment`: the excitation on a flexible plant under a stock
                                    law with realistic sensing -> IdentificationData
 :mod:`.frequency`                  the motor-side-only route: :func:`design_multisine`,
@@ -43,6 +44,8 @@ from flexarm.identify.excitation import (
     check_limits,
     condition_number,
     design_excitation,
+    log_det,
+    min_self_distance,
     random_excitation,
 )
 from flexarm.identify.experiment import realistic_sensors, run_experiment, truth
@@ -81,6 +84,8 @@ __all__ = [
     "load",
     "load_bag",
     "load_experiment",
+    "log_det",
+    "min_self_distance",
     "physical_ls",
     "prepare",
     "pseudo_inertia",

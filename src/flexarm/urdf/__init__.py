@@ -213,6 +213,13 @@ def _geometry_without(root: etree._Element, missing) -> tuple[str, dict]:
     return etree.tostring(root, encoding="unicode"), placeholders
 
 
+def _owner_tag(elem: etree._Element) -> str | None:
+    """"visual" or "collision": the element a <mesh> belongs to (None for a texture or a stray mesh)."""
+    while elem is not None and elem.tag not in ("visual", "collision"):
+        elem = elem.getparent()
+    return None if elem is None else elem.tag
+
+
 def _inertial_of(link: etree._Element) -> tuple[float, pin.SE3, np.ndarray]:
     inertial = link.find("inertial")
     mass, inertia, placement = 0.0, np.zeros((3, 3)), pin.SE3.Identity()
@@ -436,6 +443,8 @@ def load(source, *, package_dirs: Sequence[str | os.PathLike] | None = None,
                        f"fixed on joint {model.names[tip.parentJoint]!r}); pass ee_frame= to choose another")
     arm.load_notices = tuple(notices)
     arm.placeholder_links = tuple(placeholders)
+    arm.missing_collision_links = tuple(sorted({ref.link or "?" for ref in missing
+                                                if _owner_tag(ref.element) == "collision"}))
     if notices:
         warnings.warn("flexarm.load: " + "\n  ".join(notices), URDFNotice, stacklevel=2)
     return arm
