@@ -431,3 +431,18 @@ def test_write_urdf_round_trip(tmp_path, robot, scara, scara_exact):
     bad[0] = -1.0
     with pytest.raises(ConfigError, match="not physically consistent"):
         write_urdf(arm, bad, tmp_path / "bad.urdf")
+
+
+def test_body_inertial_is_the_parallel_axis_theorem():
+    """write_urdf's conversion of a body's ten dynamic parameters to (c, I_c) equals Pinocchio's
+    Inertia.FromDynamicParameters (the identify layer does not import Pinocchio itself)."""
+    import pinocchio as pin
+
+    from flexarm.identify.writeback import body_inertial
+
+    pin.seed(3)
+    for _ in range(20):
+        inertia = pin.Inertia.Random()
+        c, Ic = body_inertial(inertia.toDynamicParameters())
+        assert np.allclose(c, inertia.lever, rtol=0, atol=1e-14)
+        assert np.allclose(Ic, inertia.inertia, rtol=0, atol=1e-13 * max(1.0, np.abs(inertia.inertia).max()))

@@ -40,6 +40,19 @@ def _source_xml(arm, source) -> bytes:
     return _read_source(source)[0]
 
 
+def body_inertial(block) -> tuple[np.ndarray, np.ndarray]:
+    """Centre of mass c (3,) [m] and rotational inertia about it I_c (3, 3) [kg m²] of one body's ten
+    dynamic parameters (m [kg], m c [kg m], I_o [kg m²] about the body frame's origin, in the order
+    Ixx, Ixy, Iyy, Ixz, Iyz, Izz): c = (m c) / m, I_c = I_o - m (|c|² 1 - c cᵀ) (parallel-axis theorem).
+    The mass must be positive."""
+    block = np.asarray(block, dtype=float)
+    m = block[0]
+    c = block[1:4] / m
+    ixx, ixy, iyy, ixz, iyz, izz = block[4:10]
+    I_o = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    return c, I_o - m * (float(c @ c) * np.eye(3) - np.outer(c, c))
+
+
 def _fmt(x: float) -> str:
     return repr(float(x))
 
@@ -72,7 +85,6 @@ def write_urdf(arm, estimate, path, *, source=None) -> Path:
         π of the wrong size or not physically consistent, a moving joint the URDF does not have, an unknown
         source.
     """
-    import pinocchio as pin
     from lxml import etree
 
     from flexarm._io import atomic_write
@@ -110,8 +122,7 @@ def write_urdf(arm, estimate, path, *, source=None) -> Path:
         block = pi[10 * k:10 * k + 10]
         m = float(block[0])
         if m > 0:
-            inertia = pin.Inertia.FromDynamicParameters(block)
-            c, Ic = np.asarray(inertia.lever), np.asarray(inertia.inertia)
+            c, Ic = body_inertial(block)
         else:
             if np.any(block[1:] != 0):
                 raise ConfigError(f"write_urdf: body of joint {jname!r} has mass 0 and a non-zero inertia")
