@@ -21,7 +21,6 @@ import pytest
 import flexarm as fa
 from flexarm.analysis import checked_law
 from flexarm.control import registry
-from flexarm.errors import ConfigError
 from flexarm.flexjoint import with_drives
 from flexarm.trajectories import rest_to_rest
 
@@ -34,23 +33,9 @@ VENDORED = tuple(sorted(str(p.relative_to(ROBOTS.parent.parent)) for p in ROBOTS
 ARMS = CATALOG_ARMS + VENDORED
 #: The arm of the default run: each arm takes 40-120 s of CPU (the laws, their checks and retunes, the
 #: runs); the other arms are marked ``slow`` (about 15 min in all, ``pytest -m slow tests/test_any_urdf.py``).
-#: The refusals the slow set still has are listed in :data:`KNOWN_REFUSALS`.
 QUICK = ("so101",)
-#: Arms on which the check before the run still refuses some default constructions at T = 2 ms (measured
-#: 2026-12-16; each message names the law, the dominant joint, the radius and the largest stable setting).
-#: Marked xfail (not strict: a fix shows as XPASS) so that the open acceptance items stay visible.
-KNOWN_REFUSALS = {
-    "tests/robots/iiwa14/iiwa14_no_collision.urdf": "tracking_full_state: radius 0.99996 at 250 rad/s, short of the "
-                                                    "margin down to the floor (iiwa_joint_5; h2_rigid, hinf_rigid "
-                                                    "pass since 20:00: 0.99819 at 22.5 rad/s)",
-}
-
-
 def _param(arm):
-    marks = [] if arm in QUICK else [pytest.mark.slow]
-    if arm in KNOWN_REFUSALS:
-        marks.append(pytest.mark.xfail(reason=KNOWN_REFUSALS[arm], raises=ConfigError, strict=False))
-    return pytest.param(arm, marks=marks)
+    return pytest.param(arm, marks=[] if arm in QUICK else [pytest.mark.slow])
 
 
 def load_arm(source: str):
@@ -74,23 +59,16 @@ def default_reference(arm) -> fa.trajectories.JointMove:
 
 
 def laws() -> tuple[str, ...]:
-    """Every registered built-in law with a default construction (the chapter 5 ones once they have it).
-
-    A law that adapts estimates joins once it can hold them for the check (``frozen()``, see
-    :mod:`flexarm.analysis.pre_run`): without it the held-estimate eigenvalues sit at 0.999999 and no
-    setting passes. A law whose default passes the check but loses to motor PD stays out
-    (:data:`NOT_BEATING_PD`) until its default beats it."""
-    adaptive = {"adaptive", "tracking_adaptive"}
-    return tuple(s.name for s in registry.specs() if s.builtin and s.has_default and s.name not in NOT_BEATING_PD
-                 and (s.name not in adaptive or callable(getattr(s.cls, "frozen", None))))
+    """Every registered built-in law (each has a default construction; the adaptive ones also ``frozen()``,
+    the estimate held, which the check before the run linearises: :mod:`flexarm.analysis.pre_run`)."""
+    return tuple(s.name for s in registry.specs() if s.builtin)
 
 
-#: Laws that pass the check and run ok but whose default still loses to motor PD (measured 2026-12-16, SO-101,
-#: T = 2 ms): left out of :func:`laws` so the quick run stays an assertion of what holds.
-NOT_BEATING_PD: dict[str, str] = {
-    # tracking_adaptive left (2026-12-16): its observer's Λ1 now covers the velocity error its P̂(0) model
-    # forces on the sliding surface, and it adapts the box's physical scales; SO-101 0.076 vs motor PD 0.22 deg
-}
+def test_every_builtin_law_has_a_default_and_the_adaptive_ones_can_hold_their_estimate():
+    specs = [s for s in registry.specs() if s.builtin]
+    assert len(specs) == 11 and all(s.has_default for s in specs)
+    for name in ("adaptive", "tracking_adaptive"):
+        assert callable(getattr(registry.get(name).cls, "frozen", None)), name
 
 
 def run_arm(source: str) -> dict:
