@@ -72,12 +72,6 @@ nitpick_ignore = [("py:class", "abc.ABC"), ("py:class", "collections.abc.Mapping
 #: by their engineers while this list was written): each names a private or undocumented object. Fix the
 #: docstring there, then delete the entry here; the list only shrinks.
 nitpick_ignore += [
-    ("py:mod", "_common"),  # flexarm.control: the private flexarm.control._common
-    ("py:func", "derivatives_along"),  # control.robust.RobustController: private control._common
-    ("py:class", "flexarm.control.defaults.JointDesign"),  # control.hinf.rigid_weights (see HELPERS_LEFT_OUT)
-    ("py:func", "flexarm._io.atomic_write"),  # identify.data.IdentificationData.save: private flexarm._io
-    ("py:data", "LINK_ENCODER_COUNTS"),  # identify: the summary of realistic_sensors on the package page
-    ("py:data", "MOTOR_ENCODER_COUNTS"),  # (resolves on the function's own page, not in the package table)
     ("py:func", "flexarm.flexjoint.modes.linearized_matrices"),  # sim.sizing.linearised_stack: the module
     # flexarm.flexjoint.modes is shadowed by the function flexarm.flexjoint.modes (no module page)
     ("py:func", "_ideal_signals"),  # sim.runner.ideal_a2 (as committed): a private function

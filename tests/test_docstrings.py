@@ -33,7 +33,7 @@ import flexarm  # noqa: E402
 pytestmark = pytest.mark.filterwarnings("ignore:zmq.eventloop.ioloop is deprecated:DeprecationWarning")
 
 #: Public names whose docstrings fail today, in modules owned by the engineers still editing them (sim,
-#: analysis, control, observers, identify): name -> what is wrong. Fix the docstring, then delete the entry.
+#: identify.excitation): name -> what is wrong. Fix the docstring, then delete the entry.
 KNOWN_GAPS = {
     # no docstring
     "flexarm.Result.n": "flexarm.sim.result: property without a docstring",
@@ -43,30 +43,10 @@ KNOWN_GAPS = {
     "flexarm.Result.v2": "flexarm.sim.result: property without a docstring",
     "flexarm.Result.status": "flexarm.sim.result: property without a docstring",
     "flexarm.sim.LowPass.sos": "flexarm.sim.sensors: no docstring",
-    "flexarm.analysis.PreRunReport.ok": "flexarm.analysis.pre_run: property without a docstring",
-    "flexarm.analysis.SampledStability.stable": "flexarm.analysis.stability: property without a docstring",
-    "flexarm.analysis.TrackingConditions.satisfied": "flexarm.analysis.tracking: property without a docstring",
-    "flexarm.control.AdaptiveObserverTracking.rho": "flexarm.control.tracking: property without a docstring",
-    "flexarm.identify.Estimate.has": "flexarm.identify.estimators: no docstring",
-    "flexarm.identify.Estimate.stiffness": "flexarm.identify.estimators: property without a docstring",
-    "flexarm.identify.Estimate.rotor_inertia": "flexarm.identify.estimators: property without a docstring",
-    "flexarm.identify.Estimate.motor_damping": "flexarm.identify.estimators: property without a docstring",
-    "flexarm.identify.Estimate.link_damping": "flexarm.identify.estimators: property without a docstring",
-    "flexarm.identify.Estimate.base_parameters": "flexarm.identify.estimators: property without a docstring",
-    "flexarm.observers.LinkModel.size": "flexarm.observers.sliding: property without a docstring",
-    "flexarm.observers.LinkModel.names": "flexarm.observers.sliding: property without a docstring",
-    "flexarm.observers.RobustBounds.as_tuple": "flexarm.observers.robust_sliding: no docstring",
     # the Parameters section does not match the signature
     "flexarm.simulate": "flexarm.sim.runner: an unindented continuation line reads as a parameter",
     "flexarm.sim.simulate_batch": "flexarm.sim.batch: an unindented continuation line reads as a parameter",
-    "flexarm.control.AdaptiveController": "flexarm.control.adaptive: logged internals read as parameters",
-    "flexarm.control.RobustController": "flexarm.control.robust: jet_model undocumented; internals as parameters",
-    "flexarm.control.ObserverTracking": "flexarm.control.tracking: observer_gains, P undocumented",
-    "flexarm.control.AdaptiveObserverTracking": "flexarm.control.tracking: 'Parameters (besides ...)' heading",
     "flexarm.identify.FourierExcitation": "flexarm.identify.excitation: a continuation line reads as a parameter",
-    "flexarm.identify.physical_ls": "flexarm.identify.estimators: data, arm, preprocessing, friction undocumented",
-    "flexarm.observers.SlidingObserver.update": "flexarm.observers.sliding: y undocumented",
-    "flexarm.observers.robust_bounds": "flexarm.observers.robust_sliding: seed, velocity_directions undocumented",
 }
 
 

@@ -111,6 +111,7 @@ class PreRunReport:
 
     @property
     def ok(self) -> bool:
+        """True when the worst radius is within the margin: ``radius`` ≤ 1 - ``margin``."""
         return self.radius <= 1.0 - self.margin
 
     def __str__(self) -> str:

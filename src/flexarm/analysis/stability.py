@@ -39,6 +39,7 @@ class SampledStability:
 
     @property
     def stable(self) -> bool:
+        """True when the sampled-data loop is asymptotically stable: ``spectral_radius`` < 1."""
         return self.spectral_radius < 1.0
 
     def __str__(self) -> str:

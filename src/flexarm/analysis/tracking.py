@@ -37,6 +37,8 @@ class TrackingConditions:
 
     @property
     def satisfied(self) -> bool:
+        """True when both conditions hold: ``margin_16`` > 0 on every joint (5.4.16) and ``margin_17`` > 0
+        (5.4.17)."""
         return bool(np.all(self.margin_16 > 0) and self.margin_17 > 0)
 
 

@@ -1,4 +1,4 @@
-"""Control laws. One module per family; shared pieces in :mod:`._common`.
+"""Control laws. One module per family; shared pieces in the private ``flexarm.control._common``.
 
 =========================  ===========================================================  ========
 law                        what                                                         measures

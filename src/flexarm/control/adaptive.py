@@ -149,8 +149,10 @@ class AdaptiveController(LinkMotorLaw):
     ks_floor : float
         K̂s is projected onto [ks_floor K̂s(0), ∞), 0 < ks_floor < 1.
 
+    Notes
+    -----
     Logged internals: ``V`` (3.3.5) and its parts ``V_s``, ``V_e``, ``V_p``; ``P_hat`` (the unknown
-    entries, names in :attr:`unknown_names`), ``Ks_hat``, ``q2d``, ``dq2d``, ``ddq2d``, ``s1``, ``s2``.
+    entries, names in ``unknown_names``), ``Ks_hat``, ``q2d``, ``dq2d``, ``ddq2d``, ``s1``, ``s2``.
     """
 
     def __init__(self, model, *, sample_time: float, lam=10.0, kd1=40.0, kd2=40.0,

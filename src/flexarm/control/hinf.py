@@ -90,7 +90,8 @@ class _LinkHinf:
 
 
 def rigid_weights(design) -> tuple[np.ndarray, np.ndarray]:
-    """(R (n,), Q (2n,)) of chapter 6 scaled to the arm from a :class:`~flexarm.control.defaults.JointDesign`.
+    """(R (n,), Q (2n,)) of chapter 6 scaled to the arm from a ``JointDesign`` (what
+    :func:`~flexarm.control.defaults.joint_design` returns).
 
     With diagonal R and Q = diag(β1, β2) the design of (6.2.18)/(6.3.18) gives K = T22⁻¹T21 = √(β1/β2) and
     τ2 = -T22⁻¹R⁻¹T2 e_l = -R⁻¹ s (any γ), so the rigid closed loop is J ṡ = -R⁻¹ s, ė = -K e + s. The

@@ -109,15 +109,22 @@ class RobustController(LinkMotorLaw):
         Alternative to ``bounds``: ρ_i = fraction × |P̄_i| (section 4.5: 0.3, 0.5).
     gamma1, gamma2 : float
         δ(t) = γ1 e^(-γ2 t); γ1 > 0, γ2 >= 0 (thesis experiments: 0.01, 0.1).
-    derivatives : "digital" or "analytic"; jet_model : FlexibleJointArm, optional (analytic mode).
+    derivatives : "digital" or "analytic"
+        How q̇2d and q̈2d are obtained (module docstring): backward differences of q2d at the sample rate,
+        or the chain rule along the motion predicted by ``jet_model``.
+    jet_model : FlexibleJointArm, optional
+        The model that predicts the link acceleration q̈1 and jerk q⃛1 from (q1, q̇1, q2, q̇2) in the analytic
+        mode (its Ks, D and link dynamics); default ``model``. Unused in the digital mode.
     fd_step : float
-        Step h [s] of :func:`derivatives_along` in the analytic mode (smaller for small γ1: the U terms
-        change over a time ~ δ/|ξ̇|).
+        Step h [s] of the central differences (``derivatives_along``) in the analytic mode (smaller for
+        small γ1: the U terms change over a time ~ δ/|ξ̇|).
     truth : FlexibleJointArm, optional
         The plant, **only** for the logged Lyapunov function (4.3.5); default ``model``.
 
-    Logged internals: ``V``, ``V_allowance``, ``V_allowance_max``, ``Ks_hat`` (K̄s + U_k1), ``U_p1``, ``U_p2``, ``U_k1``,
-    ``U_k2``, ``q2d``, ``dq2d``, ``ddq2d``, ``s1``, ``s2``.
+    Notes
+    -----
+    Logged internals: ``V``, ``V_allowance``, ``V_allowance_max``, ``Ks_hat`` (K̄s + U_k1), ``U_p1``, ``U_p2``,
+    ``U_k1``, ``U_k2``, ``q2d``, ``dq2d``, ``ddq2d``, ``s1``, ``s2``.
     """
 
     def __init__(self, model, *, sample_time: float, lam=10.0, kd1=40.0, kd2=40.0, bounds=None,

@@ -307,9 +307,18 @@ class ObserverTracking(_Tracking):
         Default: the 5.7 observer built from the same model and P (gains ``observer_gains`` override).
     sample_time : float
         T [s].
+    P : (r + n,), optional
+        The law's link parameters P1 = [π_b; D] (A5.4: base parameters [kg, kg m, kg m²], then the link
+        dampings [N m s/rad]) in θd and in the default observer's model; default the model's own
+        (:meth:`LinkModel.nominal <flexarm.observers.LinkModel.nominal>`).
     derivatives : "analytic" or "digital"
+        How θ̇d and θ̈d are obtained (module docstring).
     acceleration_feedback : float in [0, 1]
         κ (1: (5.4.14) as printed).
+    observer_gains : dict, optional
+        Keywords of the default observer that override the gains of thesis 5.7 (``Q`` [N m s/rad],
+        ``lambda1`` [rad/s], ``gamma1`` [1/s], ``gamma2`` [1/s²]; see :func:`thesis_observer_gains`).
+        Unused when ``observer`` is given.
     """
 
     measures = frozenset({"q2", "v2", "a2"})
@@ -500,8 +509,13 @@ class AdaptiveObserverTracking(ObserverTracking):
     components of ±68 kg m² that cancel in M), so the gradient is not dominated by directions the
     reference hardly excites. ``scales`` is logged; the memory holds σ̂ and σ̂̇ instead of P̂ and P̂̇.
 
-    Parameters (besides those of :class:`ObserverTracking`)
+    The parameters shared with :class:`ObserverTracking` mean the same here; ``P0`` takes the place of its ``P``.
+
+    Parameters
     ----------
+    model : FlexibleJointArm
+        Ks, Jm, Dm (A5.3) and the kinematics (the structure of P1 = [π_b; D]); the estimate starts at ``P0``,
+        not at the model's link parameters.
     P0 : (r + n,)
         Initial estimate P̂(0) (5.7: the "50 %" set); with ``scales``, that box's ``P0``.
     lower, upper : (r + n,)
@@ -511,12 +525,51 @@ class AdaptiveObserverTracking(ObserverTracking):
         unit of (Y_d B)ᵀ ŝ_q [N m rad/s]).
     scales : PhysicalBox, optional
         Adapt the physical scales of this box (see above) instead of P.
+    K1, K2, K3, K4 : float, (n,) or diagonal
+        K1 [1/s], K2 [N m s/rad], K3 [N m/rad], K4 [N m s/rad], as for :class:`ObserverTracking`.
     observer : RobustSlidingObserver, optional
-        Default: built on the model with link parameters P0 and ρ0..ρ3 from :func:`robust_bounds` over
-        the box along ``configurations``.
+        Default: built on the model with link parameters P0, the gains of thesis 5.7 (``observer_gains``
+        override them) and the bounds ρ0..ρ3 of ``rho``.
+    sample_time : float
+        T [s].
+    derivatives : "analytic" or "digital"
+        How θ̇d and θ̈d are obtained (module docstring; the analytic one with the Y_d P̂̇ term, see
+        ``differentiate_estimate``).
+    acceleration_feedback : float in [0, 1]
+        κ (1: (5.4.14) as printed).
     observer_follows_estimate : bool
         Feed P̂ to the observer's β̂, M̂ every sample (default False: the observer keeps the nominal P0
         and its robust term covers the box, as in the Δβ bound of 5.5.1).
+    configurations : (N, n), optional
+        Link configurations [rad] over which the default ``rho`` is bounded (:func:`robust_bounds`; None:
+        16 random ones); also those of the ``min_inertia`` check when ``consistency_configurations`` is None.
+    rho : RobustBounds or (ρ0, ρ1, ρ2, ρ3), optional
+        Bounds of (5.5.6) for the default observer ([rad/s²], [1/(kg m²)], [1/s], [1/rad]); None:
+        :func:`robust_bounds` over the box [lower, upper] along ``configurations`` (with the observer's
+        model at P0 unless ``observer_follows_estimate``). Unused when ``observer`` is given.
+    observer_gains : dict, optional
+        Keywords of the default observer that override the gains of thesis 5.7 (see
+        :func:`thesis_observer_gains`). Unused when ``observer`` is given.
+    adaptation_velocity : "observer" or "surface"
+        The velocity error that drives (5.5.10): the observer's ŝ_q (default, the print), or ŝ_q + w with w
+        the observer's surrogate of x̃2 (on the sliding surface x2 = x̂2 + w, Remark 5.4.1).
+    adapt_on_surface : bool
+        Hold P̂ (a zero step and rate) at the samples where the observer is off its sliding surface
+        (|q1c - x̂1| ≥ φ on a joint), where ŝ_q is no estimate of s_q; default False: adapt at every sample.
+    min_inertia : float, optional
+        Keep M̂(P̂) ⪰ min_inertia·I [kg m²] at the estimated configuration and the consistency configurations:
+        a step that breaks it is halved up to four times, else not taken (only without ``scales``, whose
+        estimates are physical by construction). P0 must satisfy it on the consistency configurations. None
+        (default): no check.
+    consistency_configurations : (N, n), optional
+        Link configurations [rad] of the ``min_inertia`` check besides the current one; default
+        ``configurations``.
+    prediction_gain : float
+        c >= 0 of a composite term: the adaptation's velocity error gets + c w (w ≈ x̃2 ≈ Q⁻¹ Y_d (P̂ - P) with
+        an observer that follows P̂); 0 (default): off.
+    differentiate_estimate : bool
+        Include the Y_d P̂̇ term (the last step's rate of P̂) in the analytic θ̇d, θ̈d (default True); False
+        treats P̂ as constant.
     """
 
     adaptive = True
@@ -683,6 +736,8 @@ class AdaptiveObserverTracking(ObserverTracking):
 
     @property
     def rho(self):
+        """The observer's robust bounds (ρ0, ρ1, ρ2, ρ3) of (5.5.6), a (4,) array ([rad/s²], [1/(kg m²)],
+        [1/s], [1/rad]); None for an observer without them (a plain :class:`SlidingObserver`)."""
         return getattr(self.observer, "rho", None)
 
     def frozen(self) -> AdaptiveObserverTracking:

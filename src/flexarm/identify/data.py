@@ -171,7 +171,8 @@ class IdentificationData:
 
     def save(self, path) -> Path:
         """Write the data set as CSV (``.csv``, full float precision) or Parquet (``.parquet``), atomically
-        (:func:`flexarm._io.atomic_write`); returns the path."""
+        (a temporary file in the same folder, then renamed over ``path``: ``flexarm._io.atomic_write``);
+        returns the path."""
         import pandas as pd
 
         from flexarm._io import atomic_write

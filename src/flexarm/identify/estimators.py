@@ -205,26 +205,36 @@ class Estimate:
         return self.std[[i for i, g in enumerate(self.groups) if g == name]]
 
     def has(self, name: str) -> bool:
+        """True when the group ``name`` (one of :data:`GROUPS`) was estimated (:meth:`group` would not raise)."""
         return name in self.groups
 
     @property
     def stiffness(self) -> np.ndarray:
+        """Joint stiffnesses Ks (n,) [N m/rad], the ``"stiffness"`` group (ConfigError if not estimated)."""
         return self.group("stiffness")
 
     @property
     def rotor_inertia(self) -> np.ndarray:
+        """Rotor inertias reflected to the link side Jm (n,) [kg m²], the ``"rotor_inertia"`` group
+        (ConfigError if not estimated)."""
         return self.group("rotor_inertia")
 
     @property
     def motor_damping(self) -> np.ndarray:
+        """Motor viscous dampings at link level Dm (n,) [N m s/rad], the ``"motor_damping"`` group
+        (ConfigError if not estimated)."""
         return self.group("motor_damping")
 
     @property
     def link_damping(self) -> np.ndarray:
+        """Link viscous dampings D (n,) [N m s/rad], the ``"link_damping"`` group (ConfigError if not
+        estimated)."""
         return self.group("link_damping")
 
     @property
     def base_parameters(self) -> np.ndarray:
+        """Base parameters π_b (r,) of the rigid arm (named in ``names``; kg, kg m or kg m² by parameter), the
+        ``"base_parameters"`` group (ConfigError if not estimated)."""
         return self.group("base_parameters")
 
     def as_dict(self) -> dict:
@@ -523,8 +533,20 @@ def physical_ls(data: IdentificationData, arm: RigidArm, *, method: str = "wls",
 
     Parameters
     ----------
+    data : IdentificationData
+        As for :func:`flexible_ls`: needs ``q1`` (link encoders) besides ``q2`` and ``u``; ``tau`` (joint-torque
+        sensors) is used when present.
+    arm : RigidArm
+        The kinematics and the prior: its inertial vector π (the URDF's) gives the base-parameter structure,
+        the bodies whose pseudo-inertias are constrained, and the point that ``ridge`` pulls towards.
     method : "ls" or "wls"
         Row weights of the objective (WLS: the weights of :func:`flexible_ls`'s WLS).
+    friction : str or sequence of "link", "motor"
+        Coulomb friction columns to add (Fc1 on the link side, Fc2 on the motor side, [N m], constrained
+        >= 0); empty (default): none.
+    preprocessing : Preprocessing, optional
+        Filtering and decimation settings of :func:`prepare`; None: derived from the data (the logged
+        derivatives when it has accelerations ``a2``, else zero-phase filtered ones).
     solver : str, optional
         cvxpy solver name; default Clarabel when installed, else SCS.
     ridge : float

@@ -35,8 +35,9 @@ SAMPLE_TIME = 1e-3
 
 
 def realistic_sensors(plant, *, seed: int = 0, link_encoders: bool = True) -> Sensors:
-    """Encoder quantisation only (:data:`MOTOR_ENCODER_COUNTS` per motor revolution through the gear ratio,
-    :data:`LINK_ENCODER_COUNTS` per link revolution): velocities are formed by the estimators from positions."""
+    """Encoder quantisation only (:data:`~flexarm.identify.experiment.MOTOR_ENCODER_COUNTS` per motor revolution
+    through the gear ratio, :data:`~flexarm.identify.experiment.LINK_ENCODER_COUNTS` per link revolution): velocities
+    are formed by the estimators from positions."""
     return Sensors(motor_encoder_counts=MOTOR_ENCODER_COUNTS if plant.gear_ratio is not None else None,
                    link_encoder_counts=LINK_ENCODER_COUNTS if link_encoders else None, seed=seed)
 

@@ -60,6 +60,7 @@ class RobustBounds:
     rejected: int
 
     def as_tuple(self) -> tuple[float, float, float, float]:
+        """(ρ0, ρ1, ρ2, ρ3), the form :class:`RobustSlidingObserver`'s ``rho`` takes."""
         return (self.rho0, self.rho1, self.rho2, self.rho3)
 
 
@@ -92,11 +93,17 @@ def robust_bounds(model, lower, upper, *, P_model=None, configurations=None, sam
         The parameters of the observer's model M̂, Ĉ, Ĝ, D̂; default: sample it from the box too
         (an observer that follows the adaptive estimate).
     configurations : (N, n), optional
-        Link configurations to bound over (default: ``samples`` random ones).
+        Link configurations to bound over (default: 16 random ones, drawn with ``seed``).
     samples : int
         Number of parameter vectors (vertices and interior points) drawn.
+    seed : int
+        Seed of the random generator that draws the parameter vectors, the default configurations and
+        the velocity directions (the same seed gives the same bounds).
     safety : float
         Factor (>= 1) applied to every sampled maximum.
+    velocity_directions : int
+        Number of random unit velocity directions e (n,) over which ρ3 is taken, as the largest
+        ‖M̂⁻¹Ĉ(q, e)e - M⁻¹C(q, e)e‖ (the Coriolis term is homogeneous of degree 2 in the velocity).
     min_inertia : float, optional
         Physically possible truths only: samples with λmin(M) below this [kg m²] are rejected (5.7's
         "0.4 I < M" plays this role; a box of independent base parameters contains nearly singular M,

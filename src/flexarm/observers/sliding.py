@@ -95,10 +95,12 @@ class LinkModel:
 
     @property
     def size(self) -> int:
+        """Number of link parameters r + n: the r base parameters π_b and the n link dampings D."""
         return self.r + self.n
 
     @property
     def names(self) -> tuple[str, ...]:
+        """Names of the ``size`` entries of P1, in order: the base parameters', then ``D1`` .. ``Dn``."""
         return tuple(self.base.names) + tuple(f"D{i}" for i in range(1, self.n + 1))
 
     def nominal(self) -> np.ndarray:
@@ -296,7 +298,11 @@ class SlidingObserver(StateObserver):
         Parameters
         ----------
         t : float
-            Time t_k [s] of the motor sample ``y`` (``q2``, ``v2`` [rad, rad/s], ``a2`` [rad/s²]).
+            Time t_k [s] of the motor sample ``y``.
+        y : Measurement
+            The sample at t_k; only its motor side is read: ``q2`` [rad], ``v2`` [rad/s] and the sensors'
+            motor acceleration ``a2`` = q̈2c [rad/s²], each (n,). The first sample after ``reset`` only
+            initialises x̂ (x̂1 the rest position consistent with ``q2``, x̂2 = ``v2``).
         u : (n,)
             The torque held over [t_{k-1}, t_k) [N m] (u(k-1); ignored at the first sample after ``reset``):
             the torque the motor equation (5.2.5) holds with over the interval the sensors' q̈2c spans.
