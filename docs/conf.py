@@ -26,15 +26,9 @@ import os
 import re
 import sys
 import types
-import warnings
 from pathlib import Path
 
 import flexarm
-
-# numpydoc also parses the raw docstring (signature mangling), before the fix below applies: one known
-# docstring (flexarm.control.tracking.AdaptiveObserverTracking, "Parameters (besides those of ...)").
-warnings.filterwarnings("ignore", message=r"(?s)(potentially wrong underline length|Unknown section).*"
-                        r"Parameters \(besides", category=UserWarning)
 
 sys.path.insert(0, str(Path(__file__).parent))
 

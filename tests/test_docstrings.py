@@ -5,8 +5,6 @@ signature's parameters (private ``_x`` ones aside), as numpydoc's own validator 
 them; the examples in every flexarm module's docstrings run as doctests.
 
 A one-line docstring without sections is accepted (python-control requires sections; we do not yet).
-``KNOWN_GAPS`` lists what fails today in the packages whose engineers were still editing them: each entry must
-still fail (one that passes fails the test, so the set can only shrink).
 """
 
 from __future__ import annotations
@@ -31,24 +29,6 @@ from conf import PUBLIC_OBJECTS  # noqa: E402
 import flexarm  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore:zmq.eventloop.ioloop is deprecated:DeprecationWarning")
-
-#: Public names whose docstrings fail today, in modules owned by the engineers still editing them (sim,
-#: identify.excitation): name -> what is wrong. Fix the docstring, then delete the entry.
-KNOWN_GAPS = {
-    # no docstring
-    "flexarm.Result.n": "flexarm.sim.result: property without a docstring",
-    "flexarm.Result.q1": "flexarm.sim.result: property without a docstring",
-    "flexarm.Result.v1": "flexarm.sim.result: property without a docstring",
-    "flexarm.Result.q2": "flexarm.sim.result: property without a docstring",
-    "flexarm.Result.v2": "flexarm.sim.result: property without a docstring",
-    "flexarm.Result.status": "flexarm.sim.result: property without a docstring",
-    "flexarm.sim.LowPass.sos": "flexarm.sim.sensors: no docstring",
-    # the Parameters section does not match the signature
-    "flexarm.simulate": "flexarm.sim.runner: an unindented continuation line reads as a parameter",
-    "flexarm.sim.simulate_batch": "flexarm.sim.batch: an unindented continuation line reads as a parameter",
-    "flexarm.identify.FourierExcitation": "flexarm.identify.excitation: a continuation line reads as a parameter",
-}
-
 
 class _WithInherited(Validator):
     """numpydoc's validator on the docstring ``inspect.getdoc`` finds: a method that overrides a documented
@@ -107,17 +87,12 @@ def test_the_covered_api_is_the_whole_public_api():
                     "flexarm.protocols", "flexarm.signals", "flexarm.validation", "flexarm.dynamics"):
         assert any(n.startswith(package + ".") for n in names), package
     assert "flexarm.simulate" in names and "flexarm.sweep" in names and "flexarm.RigidArm.M" in names
-    stale = sorted(set(KNOWN_GAPS) - names)
-    assert not stale, f"KNOWN_GAPS names that are not public any more: {stale}"
 
 
 @pytest.mark.parametrize("qual,obj", OBJECTS, ids=[q for q, _ in OBJECTS])
 def test_docstring_exists_and_parameters_match_the_signature(qual, obj):
     found = problems(obj)
-    if qual in KNOWN_GAPS:
-        assert found, f"{qual} passes now: delete it from KNOWN_GAPS ({KNOWN_GAPS[qual]})"
-    else:
-        assert not found, f"{qual}: {found}"
+    assert not found, f"{qual}: {found}"
 
 
 def _doctest_modules() -> list[str]:

@@ -87,6 +87,8 @@ class FourierExcitation(TrajectoryReference):
     periods : float
         Duration in periods (``duration = periods / f_f``).
 
+    Notes
+    -----
     Unlike the rest-to-rest references of :mod:`flexarm.trajectories` this one is periodic at all t (it
     does not hold its end values): start a run on it with ``x0`` on the reference (the simulator's default).
     """

@@ -55,6 +55,13 @@ def simulate_batch(plants, controllers, reference, *, duration: float | None = N
         reference): every sample of a group touches all its models and buffers, and past a few dozen
         7-DOF models they no longer fit the cache (panda, 2 cores: 32 in lockstep beat 64).
 
+    Returns
+    -------
+    list of Result
+        One per rollout, in the order of ``controllers``.
+
+    Notes
+    -----
     Without the compiled step (``FLEXARM_NATIVE=0``, no compiler) the rollouts run one after the other
     through ``simulate``: same Results.
     """

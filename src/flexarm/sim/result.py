@@ -49,22 +49,27 @@ class Result:
     # ----------------------------------------------------------------- views
     @property
     def n(self) -> int:
+        """Number of joints n."""
         return self.u.shape[1]
 
     @property
     def q1(self) -> np.ndarray:
+        """Link positions q1 (N, n) [rad], one row per sample."""
         return self.x[:, : self.n]
 
     @property
     def v1(self) -> np.ndarray:
+        """Link velocities v1 = q̇1 (N, n) [rad/s]."""
         return self.x[:, self.n: 2 * self.n]
 
     @property
     def q2(self) -> np.ndarray:
+        """Motor positions at link level q2 = q_m / G_r (N, n) [rad]."""
         return self.x[:, 2 * self.n: 3 * self.n]
 
     @property
     def v2(self) -> np.ndarray:
+        """Motor velocities at link level v2 = q̇2 (N, n) [rad/s]."""
         return self.x[:, 3 * self.n:]
 
     @property
@@ -74,6 +79,7 @@ class Result:
 
     @property
     def status(self) -> str:
+        """How the run ended: "ok", "diverged", "interrupted" or "error" (``meta["status"]``)."""
         return self.meta.get("status", "ok")
 
     def window(self, t_from: float = -np.inf, t_to: float = np.inf) -> np.ndarray:

@@ -66,6 +66,22 @@ def simulate(plant, controller, reference, *, duration: float | None = None, sam
     progress : bool
         Show a progress bar (tqdm) on long runs.
 
+    Returns
+    -------
+    Result
+        The run: states, torques, sensor outputs, logged internals, reference, end point and ``meta``
+        (``meta["status"]``: "ok", or "diverged" with ``on_divergence="return"``, or "interrupted").
+
+    Raises
+    ------
+    DivergenceError
+        The state ran away or a torque was not finite (``on_divergence="raise"``); the partial Result is in
+        its ``.result``.
+    ConfigError
+        Bad settings (each names the field and the value).
+
+    Notes
+    -----
     A run interrupted by Ctrl-C (KeyboardInterrupt) returns what it computed so far, with
     ``meta["status"] == "interrupted"``. A law (or observer, sensor chain) that raises: the exception
     propagates with the partial Result of the samples before in its ``.result`` (``meta["status"] ==

@@ -49,6 +49,7 @@ class LowPass:
             raise ConfigError(f"LowPass cutoff is a fraction of Nyquist in (0, 1), got {self.cutoff}")
 
     def sos(self) -> np.ndarray:
+        """The digital Butterworth filter as second-order sections (order/2 rounded up, 6) (scipy's ``sos``)."""
         return scipy.signal.butter(self.order, self.cutoff, output="sos")
 
 
