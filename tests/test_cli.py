@@ -115,8 +115,8 @@ def test_sweep_command_writes_table_summary_and_plot(tmp_path, capsys):
 def test_json_output_is_strict_when_a_metric_is_not_finite():
     """A run whose law returned NaN keeps that torque in its partial Result (max_abs_u NaN): metrics.json
     and the --json output write it as null, never as the non-JSON token NaN."""
-    from flexarm.cli import _json
+    from flexarm.cli import to_json
 
-    text = _json({"max_abs_u": np.array([1.5, np.nan]), "rms": float("inf"), "status": "diverged", "n": 3})
+    text = to_json({"max_abs_u": np.array([1.5, np.nan]), "rms": float("inf"), "status": "diverged", "n": 3})
     assert json.loads(text) == {"max_abs_u": [1.5, None], "rms": None, "status": "diverged", "n": 3}
     assert "NaN" not in text and "Infinity" not in text

@@ -30,7 +30,7 @@ from flexarm.errors import ConfigError, FlexarmError
 DEFAULT_RUN = ("ch5.square_pd", "ch5.r2_exact", "ch5.square_computed_torque")
 
 
-def _positive_seconds(text: str) -> float:
+def positive_seconds(text: str) -> float:
     """argparse type: a finite time > 0 [s] (0 would otherwise read as "not given")."""
     try:
         value = float(text)
@@ -41,7 +41,7 @@ def _positive_seconds(text: str) -> float:
     return value
 
 
-def _json(obj) -> str:
+def to_json(obj) -> str:
     """Strict JSON: a non-finite number (a diverged run's last torque can be NaN) is written as null."""
 
     def clean(x):
@@ -103,13 +103,13 @@ def folder_name(text: str) -> str:
     return text or "robot"
 
 
-def _info(args, text: str) -> None:
+def info(args, text: str) -> None:
     """Set-up reports (drive table, pre-run check): on stdout, or on stderr when stdout is JSON."""
     if text:
         print(text, file=sys.stderr if args.json else sys.stdout)
 
 
-def _plant(args):
+def robot_plant(args):
     """The plant of a custom run and its start pose q0 (n,) [rad]."""
     from flexarm.flexjoint import thesis
 
@@ -280,7 +280,7 @@ def _custom(args):
     args.controller = args.controller or "pd"
     args.reference = args.reference or ("square" if args.robot == "scara2" else "move")
     _law_class(args.controller)  # an unknown law is refused before the robot is loaded
-    plant, q0 = _plant(args)
+    plant, q0 = robot_plant(args)
     from flexarm import flexjoint
 
     notes = []  # printed once the whole set-up succeeded (a refused set-up prints its one error line only)
@@ -329,7 +329,7 @@ def write_run(folder: Path, res, metrics: dict, *, plant=None, plots: bool = Tru
     stage = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}.", suffix=".partial"))
     try:
         res.save(stage / "result.npz")
-        atomic_write(stage / "metrics.json", _json(metrics))
+        atomic_write(stage / "metrics.json", to_json(metrics))
         if plots:
             import matplotlib.pyplot as plt
 
@@ -405,7 +405,7 @@ def cmd_run(args) -> int:
     rows, stopped = [], None
     with FolderLock(out_root):
         for text in notes:
-            _info(args, text)
+            info(args, text)
         for sc in todo:
             try:
                 try:
@@ -423,7 +423,7 @@ def cmd_run(args) -> int:
                 break
             rows.append((sc.name, m))
     if args.json:
-        print(_json({name: m for name, m in rows}))
+        print(to_json({name: m for name, m in rows}))
     elif rows:
         print(_table(rows))
         print(f"\nresults, metrics and plots written to {out_root}/<scenario>/")
@@ -466,8 +466,8 @@ def cmd_sweep(args) -> int:
                 atomic_write(out / "sweep.png", lambda fh: fig.savefig(fh, format="png", dpi=110))
             finally:
                 plt.close(fig)
-        atomic_write(out / "summary.json", _json(summary))
-    print(_json(summary))
+        atomic_write(out / "summary.json", to_json(summary))
+    print(to_json(summary))
     if not args.json:
         print(f"table, summary and plot written to {out}/")
     cancelled = int((table["status"] == "cancelled").sum())
@@ -552,7 +552,7 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"flexarm: error: {message} (see {self.prog} --help)\n")
 
 
-def _out_folder(text: str) -> str:
+def out_folder(text: str) -> str:
     """argparse type: an output folder (may not exist yet), not an existing file."""
     if not text.strip():
         raise argparse.ArgumentTypeError("must name a folder, got an empty string")
@@ -562,7 +562,8 @@ def _out_folder(text: str) -> str:
     return text
 
 
-def _positive_int(text: str) -> int:
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
     try:
         value = int(text)
     except ValueError:
@@ -572,7 +573,7 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def _finite(low: float, high: float, what: str, *, open_low: bool = True, open_high: bool = True):
+def finite_option(low: float, high: float, what: str, *, open_low: bool = True, open_high: bool = True):
     """argparse type: a finite number in (low, high) (bounds open or closed as given)."""
 
     def parse(text: str) -> float:
@@ -629,23 +630,23 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--lock", action="append", metavar="JOINT", help="joint to lock at its neutral (repeatable)")
     r.add_argument("--ee-frame", metavar="FRAME", help="end-effector frame (default: the loader's choice)")
     r.add_argument("--no-meshes", action="store_true", help="do not require the URDF's mesh files")
-    r.add_argument("--frequency", type=_finite(0, np.inf, "a finite frequency > 0 [Hz]"), metavar="HZ",
+    r.add_argument("--frequency", type=finite_option(0, np.inf, "a finite frequency > 0 [Hz]"), metavar="HZ",
                    help="lowest locked-rotor joint-mode frequency of the drives [Hz] (default: from the drive data)")
     r.add_argument("--reference", "--trajectory", dest="reference",
                    choices=("move", "line", "square", "square_smooth"),
                    help="custom run: reference (default: square on scara2, move elsewhere)")
-    r.add_argument("--amplitude", type=_finite(0, np.inf, "a finite amplitude > 0 [rad or m]"),
+    r.add_argument("--amplitude", type=finite_option(0, np.inf, "a finite amplitude > 0 [rad or m]"),
                    help="move: joint amplitude [rad]; line: length [m]")
     r.add_argument("--start", metavar="Q1,Q2,...", help="custom run: start pose, comma-separated [rad or m]")
-    r.add_argument("--mismatch", type=_finite(-1, np.inf, "a finite relative error > -1"), metavar="REL",
+    r.add_argument("--mismatch", type=finite_option(-1, np.inf, "a finite relative error > -1"), metavar="REL",
                    help="the law gets plant.perturbed(REL) (default: the exact model; see below)")
-    r.add_argument("--duration", type=_positive_seconds,
+    r.add_argument("--duration", type=positive_seconds,
                    help="simulated time [s]; of a custom move or line: its duration")
-    r.add_argument("--sample-time", type=_positive_seconds, help="control period [s]")
-    r.add_argument("--noise", type=_finite(0, np.inf, "a finite std >= 0 [rad/s]", open_low=False),
+    r.add_argument("--sample-time", type=positive_seconds, help="control period [s]")
+    r.add_argument("--noise", type=finite_option(0, np.inf, "a finite std >= 0 [rad/s]", open_low=False),
                    help="white noise std on the motor velocity q̇2 [rad/s]")
     r.add_argument("--filter", action="store_true", help="3rd-order Butterworth at 0.3 Nyquist on q̇2 (5.7)")
-    r.add_argument("--out", default="runs", type=_out_folder, help="output folder (default: runs/)")
+    r.add_argument("--out", default="runs", type=out_folder, help="output folder (default: runs/)")
     r.add_argument("--json", action="store_true", help="print the metrics as JSON")
     r.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     r.add_argument("--no-html", action="store_true", help="skip the Meshcat HTML")
@@ -657,19 +658,20 @@ def build_parser() -> argparse.ArgumentParser:
                               "cancelled rows are kept apart).")
     w.add_argument("--law", default="pd,computed_torque,robust,tracking,adaptive",
                    help="comma-separated laws to compare (see flexarm.scenarios.studies)")
-    w.add_argument("--samples", type=_positive_int, default=200, help="models drawn per law")
-    w.add_argument("--spread", type=_finite(0, 1, "a finite relative spread in [0, 1)", open_low=False), default=0.5,
+    w.add_argument("--samples", type=positive_int, default=200, help="models drawn per law")
+    w.add_argument("--spread", type=finite_option(0, 1, "a finite relative spread in [0, 1)", open_low=False),
+                   default=0.5,
                    help="relative spread of every model parameter (0.5 = ±50%%)")
     w.add_argument("--table-6-1", action="store_true", help="draw models inside Table 6.1's bounds instead")
     w.add_argument("--seed", type=int, default=1)
-    w.add_argument("--workers", type=_positive_int, default=None, help="local worker processes (default: cores)")
+    w.add_argument("--workers", type=positive_int, default=None, help="local worker processes (default: cores)")
     w.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="run on an existing Dask cluster (e.g. tcp://host:8786, started with `dask scheduler` and "
                         "`dask worker ADDRESS`; flexarm must be importable on the workers)")
-    w.add_argument("--connect-timeout", type=_positive_seconds, default=30.0,
+    w.add_argument("--connect-timeout", type=positive_seconds, default=30.0,
                    help="seconds to wait for --scheduler (default 30)")
-    w.add_argument("--duration", type=_positive_seconds, help="simulated time per run [s]")
-    w.add_argument("--out", default="runs/sweep", type=_out_folder)
+    w.add_argument("--duration", type=positive_seconds, help="simulated time per run [s]")
+    w.add_argument("--out", default="runs/sweep", type=out_folder)
     w.add_argument("--json", action="store_true")
     w.set_defaults(func=cmd_sweep)
     for name, fn, text in (("scenarios", cmd_scenarios, "list the scenarios"),

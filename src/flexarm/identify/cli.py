@@ -35,7 +35,7 @@ exit status: 0 ok, 2 a usage, data or configuration error (one line on stderr; -
 
 def add_parser(subparsers, parents=()) -> argparse.ArgumentParser:
     """Register ``identify`` on the ``flexarm`` sub-command parsers."""
-    from flexarm.cli import _finite, _out_folder, _positive_int, _positive_seconds
+    from flexarm.cli import finite_option, out_folder, positive_int, positive_seconds
 
     p = subparsers.add_parser("identify", help="identify the flexible-joint model (Ks, Jm, D, Dm, base parameters)",
                               parents=list(parents), epilog=EPILOG,
@@ -52,24 +52,24 @@ def add_parser(subparsers, parents=()) -> argparse.ArgumentParser:
     p.add_argument("--lock", action="append", metavar="JOINT", help="joint to lock at its neutral (repeatable)")
     p.add_argument("--ee-frame", metavar="FRAME", help="end-effector frame (default: the loader's choice)")
     p.add_argument("--no-meshes", action="store_true", help="do not require the URDF's mesh files")
-    p.add_argument("--frequency", type=_finite(0, float("inf"), "a finite frequency > 0 [Hz]"), metavar="HZ",
+    p.add_argument("--frequency", type=finite_option(0, float("inf"), "a finite frequency > 0 [Hz]"), metavar="HZ",
                    help="simulated drives: lowest joint-mode frequency [Hz] (default: from the drive data)")
-    p.add_argument("--sample-time", type=_positive_seconds, default=1e-3, help="simulated run: sample time [s]")
-    p.add_argument("--periods", type=_finite(0, float("inf"), "a finite number of periods > 0"), default=2.0,
+    p.add_argument("--sample-time", type=positive_seconds, default=1e-3, help="simulated run: sample time [s]")
+    p.add_argument("--periods", type=finite_option(0, float("inf"), "a finite number of periods > 0"), default=2.0,
                    help="simulated run: excitation periods (5 s each; default 2)")
-    p.add_argument("--iterations", type=_positive_int, default=5, help="excitation optimiser iterations")
+    p.add_argument("--iterations", type=positive_int, default=5, help="excitation optimiser iterations")
     p.add_argument("--exact", action="store_true",
                    help="simulated run: ideal sensors and the plant's exact accelerations (recovery to rounding)")
     p.add_argument("--method", choices=("ls", "wls"), default="wls", help="least squares or weighted (default)")
     p.add_argument("--route", choices=("time", "frequency"), default="time",
                    help="time: the inverse dynamic model on motor and link data (default); frequency: Ks, Jm from "
                    "motor-side frequency responses only")
-    p.add_argument("--configurations", type=_positive_int, default=2, metavar="C",
+    p.add_argument("--configurations", type=positive_int, default=2, metavar="C",
                    help="frequency route: poses at which the arm is held (default 2)")
     p.add_argument("--inertia", choices=("fit", "given"), default="fit",
                    help="frequency route: fit the link inertia M(q0) of each pose (default) or take the URDF's")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="runs", type=_out_folder, help="output folder (default: runs/)")
+    p.add_argument("--out", default="runs", type=out_folder, help="output folder (default: runs/)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figure")
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     p.set_defaults(func=cmd_identify, start=None)
@@ -77,14 +77,14 @@ def add_parser(subparsers, parents=()) -> argparse.ArgumentParser:
 
 
 def cmd_identify(args) -> int:
-    from flexarm.cli import _info, _json, _plant, folder_name
+    from flexarm.cli import folder_name, info, robot_plant, to_json
     from flexarm.errors import ConfigError
     from flexarm.identify.data import load, load_bag
     from flexarm.identify.report import identify, simulated_chain
 
     if args.validation and not args.data:
         raise ConfigError("--validation needs --data (a simulated run makes its own validation experiment)")
-    plant, _ = _plant(args)
+    plant, _ = robot_plant(args)
     if args.route == "frequency":
         from flexarm.identify.frequency import load_experiment
         from flexarm.identify.report import frequency_identify, simulated_frequency_chain
@@ -95,7 +95,7 @@ def cmd_identify(args) -> int:
             data = [load_experiment(path, plant.arm.joint_names) for path in args.data]
             report = frequency_identify(plant.arm, data, inertia=args.inertia)
         else:
-            _info(args, repr(plant))
+            info(args, repr(plant))
             periods = None if args.periods == 2.0 else max(2, round(args.periods))
             report = simulated_frequency_chain(plant, count=args.configurations, sample_time=args.sample_time,
                                                periods=periods, inertia=args.inertia, exact=args.exact,
@@ -105,7 +105,7 @@ def cmd_identify(args) -> int:
         summary["files"] = [str(p) for p in write_report(folder, report, plots=not args.no_plots,
                                                          data_files=not args.data)]
         if args.json:
-            print(_json(summary))
+            print(to_json(summary))
         else:
             print(report.text())
             print(f"written to {folder}/")
@@ -121,7 +121,7 @@ def cmd_identify(args) -> int:
         validation = read(args.validation) if args.validation else None
         report = identify(plant.arm, data, validation=validation, method=args.method)
     else:
-        _info(args, repr(plant))
+        info(args, repr(plant))
         report = simulated_chain(plant, sample_time=args.sample_time, periods=args.periods,
                                  iterations=args.iterations, exact=args.exact, seed=args.seed, method=args.method)
     folder = Path(args.out) / f"identify_{folder_name(args.robot)}"
@@ -129,7 +129,7 @@ def cmd_identify(args) -> int:
     summary["files"] = [str(p) for p in write_report(folder, report, plots=not args.no_plots,
                                                      data_files=not args.data)]
     if args.json:
-        print(_json(summary))
+        print(to_json(summary))
     else:
         print(report.text())
         print(f"written to {folder}/")
@@ -141,10 +141,10 @@ def write_report(folder: Path, report, *, plots: bool = True, data_files: bool =
     """report.json, report.txt, identification.png (and estimation.csv, validation.csv of a simulated run; of a
     simulated frequency run pose<k>.csv with its pose<k>.frequency.json), each written atomically into ``folder``."""
     from flexarm._io import atomic_write
-    from flexarm.cli import _json
+    from flexarm.cli import to_json
 
     folder.mkdir(parents=True, exist_ok=True)
-    files = [atomic_write(folder / "report.json", _json(report.to_dict())),
+    files = [atomic_write(folder / "report.json", to_json(report.to_dict())),
              atomic_write(folder / "report.txt", report.text() + "\n")]
     if data_files and not hasattr(report, "validation_data"):  # a frequency report: one experiment per pose
         from flexarm.identify.frequency import save_experiment
