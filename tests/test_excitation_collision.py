@@ -11,16 +11,8 @@ import flexarm
 from flexarm.dynamics import RigidArm
 from flexarm.errors import ConfigError
 from flexarm.flexjoint import thesis
-from flexarm.identify.excitation import (
-    COLLISION_MARGIN,
-    COLLISION_POINTS,
-    check_limits,
-    condition_number,
-    design_excitation,
-    log_det,
-    min_self_distance,
-    random_excitation,
-)
+from flexarm.identify import check_limits, condition_number, design_excitation, log_det, random_excitation
+from flexarm.identify.excitation import COLLISION_MARGIN, COLLISION_POINTS, min_self_distance
 
 #: The margin is imposed at COLLISION_POINTS instants per period of the highest harmonic; between them the
 #: distance may dip by up to (relative speed of the two hulls) × (half the spacing): the tests recompute it on

@@ -77,7 +77,7 @@ def add_parser(subparsers, parents=()) -> argparse.ArgumentParser:
 
 
 def cmd_identify(args) -> int:
-    from flexarm.cli import folder_name, info, robot_plant, to_json
+    from flexarm.cli import folder_name, info, robot_plant
     from flexarm.errors import ConfigError
     from flexarm.identify.data import load, load_bag
     from flexarm.identify.report import identify, simulated_chain
@@ -100,17 +100,7 @@ def cmd_identify(args) -> int:
             report = simulated_frequency_chain(plant, count=args.configurations, sample_time=args.sample_time,
                                                periods=periods, inertia=args.inertia, exact=args.exact,
                                                seed=args.seed)
-        folder = Path(args.out) / f"identify_{folder_name(args.robot)}_frequency"
-        summary = report.to_dict()
-        summary["files"] = [str(p) for p in write_report(folder, report, plots=not args.no_plots,
-                                                         data_files=not args.data)]
-        if args.json:
-            print(to_json(summary))
-        else:
-            print(report.text())
-            print(f"written to {folder}/")
-        sys.stdout.flush()
-        return 0
+        return emit(args, report, Path(args.out) / f"identify_{folder_name(args.robot)}_frequency")
     if args.data and len(args.data) > 1:
         raise ConfigError("the time route identifies one log (--data once; --validation for a second)")
     if args.data:
@@ -124,7 +114,13 @@ def cmd_identify(args) -> int:
         info(args, repr(plant))
         report = simulated_chain(plant, sample_time=args.sample_time, periods=args.periods,
                                  iterations=args.iterations, exact=args.exact, seed=args.seed, method=args.method)
-    folder = Path(args.out) / f"identify_{folder_name(args.robot)}"
+    return emit(args, report, Path(args.out) / f"identify_{folder_name(args.robot)}")
+
+
+def emit(args, report, folder: Path) -> int:
+    """Write ``report`` into ``folder`` and print it (its JSON summary with ``--json``, the text otherwise)."""
+    from flexarm.cli import to_json
+
     summary = report.to_dict()
     summary["files"] = [str(p) for p in write_report(folder, report, plots=not args.no_plots,
                                                      data_files=not args.data)]
