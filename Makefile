@@ -32,10 +32,12 @@ test: $(STAMP) browser
 	$(VENV)/bin/ruff check src tests benchmarks
 	$(PY) -m pytest -q; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
 
-# The Sphinx site into docs/_build/html, offline, warnings as errors (API stubs generated into docs/api).
+# The Sphinx site into docs/_build/html, offline, warnings as errors (API stubs generated into docs/api); the
+# notebooks executed first by the test suite's runner (docs/_executed) and rendered with their outputs.
 docs: $(STAMP)
 	$(PY) -m pip install --quiet -e ".[docs]"
-	$(PY) -m sphinx -b html -W --keep-going -q docs docs/_build/html
+	rm -rf docs/_executed && $(PY) tests/_notebook_runner.py docs/_executed notebooks/*.ipynb
+	FLEXARM_EXECUTED_NOTEBOOKS=docs/_executed $(PY) -m sphinx -b html -W --keep-going -q docs docs/_build/html
 	@echo "docs: open docs/_build/html/index.html"
 
 bench: $(STAMP)

@@ -6,8 +6,12 @@
   docs/identification.md as they are.
 * Math: MathJax 3 bundled by the ``sphinx-mathjax-offline`` package (copied into ``_static/mathjax``); the
   pages load it from there, never from a CDN.
-* Notebooks are not rendered: they are kept in git without outputs and executing them takes minutes
-  (tests/test_notebooks.py executes them). The guide links to them instead.
+* Notebooks (MyST-NB, never executed by Sphinx): ``_copy_notebooks`` puts every notebook of notebooks/ into
+  docs/nb/ (generated, git-ignored) before the sources are read: the executed copy from the folder
+  ``FLEXARM_EXECUTED_NOTEBOOKS`` names when it is set (``make docs`` executes them first with
+  tests/_notebook_runner.py, the runner of the test suite; a notebook missing there, or one whose run
+  recorded an error, is a warning, i.e. an error with -W), else the notebook as kept in git, without outputs
+  (the test build).
 * intersphinx is off by default (it needs the inventories of numpy/scipy/pinocchio from the network);
   ``FLEXARM_DOCS_INTERSPHINX=1`` turns it on for a build that has the network.
 * Nitpicky: every cross-reference must resolve (with -W a dangling one fails the build). numpydoc links the
@@ -43,7 +47,7 @@ extensions = [
     "sphinx.ext.mathjax",
     "sphinx.ext.viewcode",
     "numpydoc",
-    "myst_parser",
+    "myst_nb",  # MyST Markdown pages (it loads myst_parser) and the notebooks
     "sphinx-mathjax-offline",
 ]
 if os.environ.get("FLEXARM_DOCS_INTERSPHINX"):
@@ -54,7 +58,7 @@ if os.environ.get("FLEXARM_DOCS_INTERSPHINX"):
         "scipy": ("https://docs.scipy.org/doc/scipy", None),
     }
 
-source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
+source_suffix = {".rst": "restructuredtext", ".md": "myst-nb", ".ipynb": "myst-nb"}
 templates_path = ["_templates"]
 exclude_patterns = ["_build", "**.ipynb_checkpoints"]
 root_doc = "index"
@@ -100,6 +104,8 @@ numpydoc_show_class_members = False  # autosummary's class template lists them
 numpydoc_class_members_toctree = False
 numpydoc_validation_checks: set[str] = set()
 
+nb_execution_mode = "off"  # the notebooks are executed before the build, by the suite's runner, or not at all
+nb_merge_streams = True
 myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
 myst_heading_anchors = 3
 suppress_warnings = ["myst.header"]
@@ -417,7 +423,40 @@ def _public_bases(app, name, obj, options, bases) -> None:
     bases[:] = out
 
 
+NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
+
+
+def _copy_notebooks(app) -> None:
+    """docs/nb/<name>.ipynb for every notebook of notebooks/: the executed copy of
+    ``$FLEXARM_EXECUTED_NOTEBOOKS/<name>.ipynb`` when that folder is given (its ``<name>.json`` status, as
+    tests/_notebook_runner.py writes it, must record no error), else the notebook as kept in git."""
+    import json
+    import shutil
+
+    from sphinx.util import logging
+
+    log = logging.getLogger("flexarm.docs")
+    executed = os.environ.get("FLEXARM_EXECUTED_NOTEBOOKS")
+    out = Path(app.srcdir) / "nb"
+    out.mkdir(exist_ok=True)
+    for nb in sorted(NOTEBOOKS.glob("*.ipynb")):
+        source = nb
+        if executed:
+            copy, status = Path(executed) / nb.name, Path(executed) / f"{nb.stem}.json"
+            if not copy.is_file() or not status.is_file():
+                log.warning(f"notebook {nb.name}: no executed copy in {executed}; rendered without outputs")
+            else:
+                run = json.loads(status.read_text(encoding="utf-8"))
+                if run.get("errors") or run.get("exception"):
+                    log.warning(f"notebook {nb.name}: its execution failed ({run.get('errors') or run['exception']})")
+                source = copy
+        target = out / nb.name
+        if not target.is_file() or target.read_bytes() != source.read_bytes():  # unchanged: not re-read
+            shutil.copyfile(source, target)
+
+
 def setup(app):
+    app.connect("builder-inited", _copy_notebooks)
     app.connect("autodoc-process-docstring", _plain_text_fixes, priority=100)  # before numpydoc (500)
     app.connect("autodoc-process-bases", _public_bases)
     app.connect("builder-inited", _quiet_canonical_alias)

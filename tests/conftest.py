@@ -13,6 +13,8 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -55,49 +57,102 @@ def lib():
     return lib
 
 
-# --------------------------------------------------------------------------- notebooks in the background
-#: The executed-notebook runner (tests/_notebook_runner.py) started by :func:`pytest_collection_modifyitems`
-#: when notebook executions are selected: {"process": Popen, "out": Path, "log": Path} (empty otherwise).
-NOTEBOOK_RUN: dict = {}
+# --------------------------------------------------------------------------- background jobs
+# The suite runs on one core. The two long subprocess jobs it checks, the documentation build
+# (tests/test_docs.py) and the notebook executions (tests/test_notebooks.py), run one after the other in
+# the background on the second core, started as soon as their tests are collected; each test waits for its
+# job's result and asserts on it (run alone, a test does its job itself).
 
 
-def pytest_collection_modifyitems(config, items):
-    """Start executing the selected notebooks in one background process as soon as they are collected.
+class Job:
+    """One background command: started by :func:`_run_jobs` in turn, ``done`` set when it has exited."""
 
-    The suite runs on one core; the notebooks (each in its own kernel) then run on the other while the
-    tests before them run, instead of one after the other at the end. tests/test_notebooks.py waits for
-    each notebook's result and asserts on it (no errors in any cell)."""
-    if config.option.collectonly:
+    def __init__(self, name: str, argv: list[str], out: Path):
+        self.name, self.argv, self.out = name, argv, out
+        self.log = out / f"{name}.log"
+        self.process: subprocess.Popen | None = None
+        self.returncode: int | None = None
+        self.elapsed: float | None = None
+        self.done = threading.Event()
+
+    def wait(self, timeout: float) -> bool:
+        """True once the job has exited (within ``timeout`` seconds)."""
+        return self.done.wait(timeout)
+
+    def output(self) -> str:
+        return self.log.read_text(encoding="utf-8", errors="replace") if self.log.is_file() else ""
+
+
+#: The background jobs of this session by name ("docs", "notebooks"); empty when none was selected.
+JOBS: dict[str, Job] = {}
+_STOP = threading.Event()
+
+
+def docs_command(out: Path) -> list[str]:
+    """The documentation build as tests/test_docs.py checks it: HTML into ``out``, warnings as errors, no saved
+    environment (the generated stubs go to docs/api, git-ignored, as with ``make docs``)."""
+    docs = Path(__file__).parents[1] / "docs"
+    return [sys.executable, "-m", "sphinx", "-b", "html", "-W", "--keep-going", "-E", "-q", str(docs), str(out)]
+
+
+def _run_jobs(jobs: list[Job]) -> None:
+    for job in jobs:
+        if _STOP.is_set():
+            job.done.set()
+            continue
+        t0 = time.monotonic()
+        with open(job.log, "wb") as fh:
+            job.process = subprocess.Popen(job.argv, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
+            job.returncode = job.process.wait()
+        job.elapsed = time.monotonic() - t0
+        job.done.set()
+
+
+def pytest_collection_finish(session):
+    """Start the background jobs the selected tests need (after ``-k``/``-m`` deselection): the docs build when
+    tests/test_docs.py's site is used, then the selected notebooks (tests/_notebook_runner.py, one kernel at
+    a time)."""
+    items = session.items
+    if session.config.option.collectonly or not items:
         return
+    out = None
+    jobs = []
+    if any(item.nodeid.split("::")[0].endswith("test_docs.py") and "site" in getattr(item, "fixturenames", ())
+           for item in items):
+        out = Path(tempfile.mkdtemp(prefix="flexarm-background-"))
+        jobs.append(Job("docs", docs_command(out / "html"), out))
     paths = [item.callspec.params["path"] for item in items
              if item.nodeid.split("::")[0].endswith("test_notebooks.py")
              and getattr(item, "originalname", None) == "test_notebook_executes" and hasattr(item, "callspec")]
-    if not paths:
-        return
-    out = Path(tempfile.mkdtemp(prefix="flexarm-notebooks-"))
-    log = out / "runner.log"
-    with open(log, "wb") as fh:
-        proc = subprocess.Popen([sys.executable, str(Path(__file__).with_name("_notebook_runner.py")), str(out),
-                                 *map(str, paths)], stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
-    NOTEBOOK_RUN.update(process=proc, out=out, log=log)
+    if paths:
+        out = out or Path(tempfile.mkdtemp(prefix="flexarm-background-"))
+        jobs.append(Job("notebooks", [sys.executable, str(Path(__file__).with_name("_notebook_runner.py")),
+                                      str(out / "notebooks"), *map(str, paths)], out))
+    if jobs:
+        JOBS.update({job.name: job for job in jobs})
+        threading.Thread(target=_run_jobs, args=(jobs,), name="flexarm-background", daemon=True).start()
 
 
 @pytest.fixture(scope="session")
-def notebook_run():
-    """The background notebook runner of this session (:data:`NOTEBOOK_RUN`; empty when none was started)."""
-    return NOTEBOOK_RUN
+def background():
+    """The background jobs of this session (:data:`JOBS`; empty when none was started)."""
+    return JOBS
 
 
 def pytest_unconfigure(config):
-    """Stop the background notebook runner (and its kernels) if the run ends before it, and remove its folder."""
-    proc = NOTEBOOK_RUN.get("process")
-    if proc is None:
-        return
-    if proc.poll() is None:
-        try:
-            os.killpg(proc.pid, signal.SIGTERM)
-            proc.wait(timeout=10)
-        except (ProcessLookupError, subprocess.TimeoutExpired):
-            os.killpg(proc.pid, signal.SIGKILL)
-    shutil.rmtree(NOTEBOOK_RUN["out"], ignore_errors=True)
-    NOTEBOOK_RUN.clear()
+    """Stop the background jobs (and their children: kernels, workers) if the run ends before them, and
+    remove their folder."""
+    _STOP.set()
+    folders = set()
+    for job in JOBS.values():
+        folders.add(job.out)
+        proc = job.process
+        if proc is not None and proc.poll() is None:
+            try:
+                os.killpg(proc.pid, signal.SIGTERM)
+                proc.wait(timeout=10)
+            except (ProcessLookupError, subprocess.TimeoutExpired):
+                os.killpg(proc.pid, signal.SIGKILL)
+    for folder in folders:
+        shutil.rmtree(folder, ignore_errors=True)
+    JOBS.clear()

@@ -2,8 +2,9 @@
 holds an API page for every name in each public package's ``__all__``, the written guides, and
 docs/architecture.md, reliability.md, identification.md.
 
-One build (about 50 s of CPU; two to three minutes on 2 shared cores), into a temporary folder; notebooks are
-not rendered (docs/conf.py). Skipped when the docs extra is not installed (``pip install -e ".[docs]"``)."""
+One build (about a minute of CPU), into a temporary folder, run in the background while the suite runs
+(tests/conftest.py); the notebooks are rendered as kept in git, without outputs (``make docs`` renders the
+executed copies: docs/conf.py). Skipped when the docs extra is not installed (``pip install -e ".[docs]"``)."""
 
 from __future__ import annotations
 
@@ -16,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-for _mod in ("sphinx", "numpydoc", "myst_parser", "pydata_sphinx_theme"):
+for _mod in ("sphinx", "numpydoc", "myst_parser", "myst_nb", "pydata_sphinx_theme"):
     pytest.importorskip(_mod, reason='the docs extra is not installed (pip install -e ".[docs]")')
 
 DOCS = Path(__file__).parents[1] / "docs"
@@ -30,17 +31,24 @@ GUIDES = ["getting-started", "own-robot", "own-law", "sensors", "sampled-data", 
 
 
 @pytest.fixture(scope="module")
-def site(tmp_path_factory):
-    out = tmp_path_factory.mktemp("docs")
-    t0 = time.monotonic()
-    # -E: no saved environment; the generated stubs go to docs/api (git-ignored), as in `make docs`
-    proc = subprocess.run([sys.executable, "-m", "sphinx", "-b", "html", "-W", "--keep-going", "-E", "-q",
-                           str(DOCS), str(out / "html")], capture_output=True, text=True, timeout=BUDGET_S)
-    elapsed = time.monotonic() - t0
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-5000:]
-    assert "WARNING" not in proc.stderr and "ERROR" not in proc.stderr, proc.stderr[-5000:]
+def site(tmp_path_factory, background):
+    """The built site: the session's background build (tests/conftest.py) when there is one, else built here."""
+    from conftest import docs_command
+
+    job = background.get("docs")
+    if job is None:
+        out = tmp_path_factory.mktemp("docs")
+        t0 = time.monotonic()
+        proc = subprocess.run(docs_command(out / "html"), capture_output=True, text=True, timeout=BUDGET_S)
+        returncode, text, elapsed = proc.returncode, proc.stdout + proc.stderr, time.monotonic() - t0
+        html = out / "html"
+    else:
+        assert job.wait(BUDGET_S), f"the background docs build did not finish within {BUDGET_S} s"
+        returncode, text, elapsed, html = job.returncode, job.output(), job.elapsed, job.out / "html"
+    assert returncode == 0, text[-6000:]
+    assert "WARNING" not in text and "ERROR" not in text, text[-5000:]
     print(f"\ndocs built in {elapsed:.0f} s")
-    return out / "html"
+    return html
 
 
 def test_an_api_page_for_every_public_name(site):
@@ -111,3 +119,44 @@ def test_the_site_loads_nothing_from_the_network(site):
     offenders = [p.name for p in site.rglob("*.html") if remote.search(p.read_text(encoding="utf-8"))]
     assert not offenders, offenders
     assert (site / "_static" / "mathjax" / "tex-chtml.js").is_file()  # bundled MathJax
+
+
+def test_every_notebook_has_a_page(site):
+    """The notebooks are rendered (MyST-NB, not executed by Sphinx): this build has the git copies, their
+    markdown and code cells, no outputs."""
+    for nb in sorted(conf.NOTEBOOKS.glob("*.ipynb")):
+        page = site / "nb" / f"{nb.stem}.html"
+        assert page.is_file(), page
+        assert "cell_input" in page.read_text(encoding="utf-8"), page
+    text = (site / "nb" / "ch2_model.html").read_text(encoding="utf-8")
+    assert "Rigid limit" in text and "solve_ivp" in text
+
+
+class _App:
+    def __init__(self, srcdir):
+        self.srcdir = str(srcdir)
+
+
+def test_executed_copies_are_rendered_and_a_failed_run_is_a_warning(tmp_path, monkeypatch, caplog):
+    """_copy_notebooks takes the executed copy when FLEXARM_EXECUTED_NOTEBOOKS holds one (what ``make docs``
+    renders), warns for a notebook without one or whose run recorded an error."""
+    import json
+    import logging
+
+    executed = tmp_path / "executed"
+    executed.mkdir()
+    notebooks = sorted(conf.NOTEBOOKS.glob("*.ipynb"))
+    first, second = notebooks[0], notebooks[1]
+    (executed / first.name).write_text('{"marker": "executed copy"}', encoding="utf-8")
+    (executed / f"{first.stem}.json").write_text(json.dumps({"errors": [], "exception": None}), encoding="utf-8")
+    (executed / second.name).write_text("{}", encoding="utf-8")
+    (executed / f"{second.stem}.json").write_text(json.dumps({"errors": [{"cell": 3}], "exception": "boom"}),
+                                                 encoding="utf-8")
+    monkeypatch.setenv("FLEXARM_EXECUTED_NOTEBOOKS", str(executed))
+    with caplog.at_level(logging.WARNING):
+        conf._copy_notebooks(_App(tmp_path))
+    assert (tmp_path / "nb" / first.name).read_text(encoding="utf-8") == '{"marker": "executed copy"}'
+    warned = " ".join(r.getMessage() for r in caplog.records)
+    assert f"notebook {second.name}: its execution failed" in warned
+    assert f"notebook {notebooks[2].name}: no executed copy" in warned
+    assert (tmp_path / "nb" / notebooks[2].name).read_bytes() == notebooks[2].read_bytes()  # the git copy

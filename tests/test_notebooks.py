@@ -1,8 +1,8 @@
 """Every notebook executes top to bottom, and notebooks are kept in git with their outputs cleared.
 
-The notebooks are executed by tests/_notebook_runner.py, started in the background by tests/conftest.py
-as soon as these tests are collected (the notebooks run on the second core while the rest of the suite
-runs); each test waits for its notebook's result. Run alone (no background runner), a test executes its
+The notebooks are executed by tests/_notebook_runner.py, a background job of tests/conftest.py started as
+soon as these tests are collected (the notebooks run on the second core while the rest of the suite
+runs); each test waits for its notebook's result. Run alone (no background job), a test executes its
 notebook itself with the same runner code.
 """
 
@@ -34,11 +34,15 @@ def test_outputs_are_cleared_in_git(path):
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_executes(path, tmp_path, notebook_run):
-    status = _background_result(path, notebook_run) if notebook_run else _notebook_runner.run(path, tmp_path)
+def test_notebook_executes(path, tmp_path, background):
+    job = background.get("notebooks")
+    if job is None:  # run alone: execute it here, with the same runner
+        status, folder = _notebook_runner.run(path, tmp_path), tmp_path
+    else:
+        status, folder = _background_result(path, job), job.out / "notebooks"
     assert status["exception"] is None, f"{path.name}: {status['exception']}"
     assert not status["errors"], f"{path.name}: {status['errors']}"
-    nb = nbformat.read(notebook_run.get("out", tmp_path) / f"{path.stem}.ipynb", as_version=4)
+    nb = nbformat.read(folder / f"{path.stem}.ipynb", as_version=4)
     code = [c for c in nb.cells if c.cell_type == "code"]
     assert code and all(c.execution_count for c in code), f"{path.name}: not every code cell ran"
     print(f"\n{path.name} executed in {status['elapsed']:.0f} s")
@@ -48,14 +52,13 @@ def test_notebook_executes(path, tmp_path, notebook_run):
 WAIT_S = 1800
 
 
-def _background_result(path: Path, run: dict) -> dict:
-    """The background runner's status of ``path`` once written; fails if the runner died before it."""
-    proc, done = run["process"], run["out"] / f"{path.stem}.json"
+def _background_result(path: Path, job) -> dict:
+    """The background runner's status of ``path`` once written; fails if the runner exited before it."""
+    done = job.out / "notebooks" / f"{path.stem}.json"
     deadline = time.monotonic() + WAIT_S
     while not done.exists():
-        if proc.poll() is not None and not done.exists():
-            log = run["log"].read_text(encoding="utf-8", errors="replace")[-4000:]
-            pytest.fail(f"the notebook runner exited ({proc.returncode}) before {path.name}: {log}")
+        if job.done.is_set() and not done.exists():
+            pytest.fail(f"the notebook runner exited ({job.returncode}) before {path.name}: {job.output()[-4000:]}")
         if time.monotonic() > deadline:
             pytest.fail(f"{path.name} did not finish within {WAIT_S} s in the background runner")
         time.sleep(0.2)
