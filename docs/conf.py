@@ -60,7 +60,7 @@ if os.environ.get("FLEXARM_DOCS_INTERSPHINX"):
 
 source_suffix = {".rst": "restructuredtext", ".md": "myst-nb", ".ipynb": "myst-nb"}
 templates_path = ["_templates"]
-exclude_patterns = ["_build", "**.ipynb_checkpoints"]
+exclude_patterns = ["_build", "_executed", "**.ipynb_checkpoints"]  # _executed: make docs's executed copies (rendered from nb/)
 root_doc = "index"
 nitpicky = True  # every cross-reference must resolve (-W makes a dangling one an error)
 #: References that cannot resolve offline: the standard library's classes that appear as bases in a
