@@ -101,11 +101,17 @@ def _run_jobs(jobs: list[Job]) -> None:
             job.done.set()
             continue
         t0 = time.monotonic()
-        with open(job.log, "wb") as fh:
-            job.process = subprocess.Popen(job.argv, stdout=fh, stderr=subprocess.STDOUT, start_new_session=True)
-            job.returncode = job.process.wait()
-        job.elapsed = time.monotonic() - t0
-        job.done.set()
+        try:
+            with open(job.log, "wb") as fh:
+                job.process = subprocess.Popen(job.argv, stdout=fh, stderr=subprocess.STDOUT,
+                                               start_new_session=True)
+                job.returncode = job.process.wait()
+        except OSError as exc:  # could not start: the waiting test fails at once with this in the log
+            job.returncode = -1
+            job.log.write_text(f"could not start {job.argv[:3]}: {exc}", encoding="utf-8")
+        finally:
+            job.elapsed = time.monotonic() - t0
+            job.done.set()
 
 
 def pytest_collection_finish(session):
