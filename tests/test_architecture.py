@@ -85,7 +85,7 @@ def test_lower_layers_never_import_higher_ones(layer, forbidden):
 
 
 #: The modules allowed to call Pinocchio: the URDF reader, the rigid layer, the viewer and the compiled step.
-PINOCCHIO_OK = ("flexarm.urdf", "flexarm.dynamics", "flexarm.viz", "flexarm.sim._native")
+PINOCCHIO_OK = ("flexarm.urdf", "flexarm.dynamics", "flexarm.viz", "flexarm.sim._native", "flexarm.native")
 
 
 def test_only_the_rigid_layer_imports_pinocchio():

@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from _cases import BlowsAt
+from flexarm import native
 from flexarm.control import PDGravity
 from flexarm.errors import ConfigError, DivergenceError
 from flexarm.flexjoint import thesis
@@ -148,8 +149,8 @@ def test_falls_back_to_python_with_one_warning(plants, monkeypatch, tmp_path):
     monkeypatch.setenv("FLEXARM_NATIVE", "1")
     monkeypatch.setenv("FLEXARM_CACHE", str(tmp_path))
     monkeypatch.setenv("CXX", str(tmp_path / "no-such-compiler"))
-    monkeypatch.setattr(_native, "_lib", None)
-    monkeypatch.setattr(_native, "_warned", False)
+    for name, fresh in (("_loaded", {}), ("_why", {}), ("_warned", set())):  # restored after the test
+        monkeypatch.setattr(native, name, fresh)
     with pytest.warns(RuntimeWarning, match="native plant step unavailable"):
         loop = ClosedLoop(plant, law, ref, sample_time=1e-3, sensors=Sensors())
     assert loop.native is None
@@ -270,7 +271,7 @@ def _fake_compiler(monkeypatch, tmp_path, returncode=0):
             Path(cmd[cmd.index("-o") + 1]).write_bytes(b"not really a library")
         return subprocess.CompletedProcess(cmd, returncode, "", "error: fake")
 
-    monkeypatch.setattr(_native.subprocess, "run", run)
+    monkeypatch.setattr(native.subprocess, "run", run)
     return calls
 
 
@@ -282,7 +283,7 @@ def test_the_compile_says_what_it_builds_and_where_it_caches(monkeypatch, tmp_pa
     lines = capsys.readouterr().err.splitlines()
     assert len(calls) == 1 and path.parent.parent == tmp_path / "native"
     assert len(lines) == 2
-    assert lines[0].startswith("flexarm: compiling the plant step (once, ~2 min") and lines[0].endswith(str(path))
+    assert lines[0].startswith("flexarm: compiling the plant step (once, ~2 min: _plant.cpp") and lines[0].endswith(str(path))
     assert "_plant.cpp with g++" in lines[0]
     assert lines[1].startswith("flexarm: plant step compiled in ") and lines[1].endswith(f"cached in {path.parent}")
     assert _native.build() == path and capsys.readouterr().err == "" and len(calls) == 1
@@ -297,7 +298,7 @@ def test_the_compile_says_when_it_fails_and_when_it_waits(monkeypatch, tmp_path,
     assert lines[1].startswith("flexarm: compiling the plant step failed after ")
     # another process holds the build lock: one line says so, then the build goes on when it is released
     _fake_compiler(monkeypatch, tmp_path / "b")
-    target_dir = _native._cache_dir() / _native._key(_native._prefix())
+    target_dir = native.cache_dir() / native.key(_native.SOURCE, _native.ABI_VERSION)
     target_dir.mkdir(parents=True)
     done = []
     with open(target_dir / ".lock", "w") as lock:

@@ -4,16 +4,9 @@ The Python path (:meth:`FlexibleJointArm.vector_field` + :func:`flexarm.sim.loop
 reference; the compiled step does the same arithmetic in the same order and gives bitwise-identical
 states (tested in ``tests/test_native.py``).
 
-How it is built and shipped: ``_plant.cpp`` is package data. On first use it is compiled with the
-system C++ compiler against the headers and ``libpinocchio_default`` that the ``pin`` wheel ships
-(``cmeel.prefix``; Eigen headers from ``cmeel-eigen``) into a per-user cache,
-``$FLEXARM_CACHE`` or ``~/.cache/flexarm/native/<key>/_plant.so``, the key hashing the source, the
-flags, the pin version and the platform. The build holds a file lock and renames the library into
-place atomically, so concurrent processes compile once and never load a half-written file. The build
-prints one line on stderr when it starts (what it builds and where it caches), one when it is done
-(or failed), and one while it waits for another process's build: always, terminal or not. It has a
-plain C ABI loaded with ctypes (no pybind11, no Python headers). When a compiler or headers are
-missing, or the build fails, flexarm warns once and uses the Python path. ``FLEXARM_NATIVE=0``
+How it is built and shipped: ``_plant.cpp`` is package data, compiled on first use against the ``pin``
+wheel's Pinocchio into a per-user cache by :mod:`flexarm.native` (which says on stderr what it builds and
+where, and warns once and leaves the Python path in place when it cannot). ``FLEXARM_NATIVE=0``
 disables the compiled step.
 
 Substep counts cross the ABI as 64-bit integers and the step refuses (code ``REFUSED``, nothing
@@ -27,122 +20,28 @@ OpenMP threads when the compiler has OpenMP (else on one; ``OMP_WAIT_POLICY`` de
 from __future__ import annotations
 
 import ctypes
-import fcntl
 import functools
-import hashlib
-import os
-import platform
-import shutil
-import subprocess
-import sys
-import tempfile
-import time
 import warnings
 import weakref
 from pathlib import Path
 
 import numpy as np
 
+from flexarm import native
 from flexarm.errors import ConfigError
+from flexarm.native import enabled  # noqa: F401  (re-exported: FLEXARM_NATIVE=0 disables the step)
 
 SOURCE = Path(__file__).with_name("_plant.cpp")
 ABI_VERSION = 4
-DEFINES = ["-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
-           "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12",
-           "-DPINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION"]
-# No FMA contraction and no -march: the compiled step must round exactly like numpy.
-FLAGS = ["-O3", "-DNDEBUG", "-shared", "-fPIC", "-std=c++17", "-ffp-contract=off", "-w"]
-#: for the batched step (several rollouts over threads); dropped when the compiler lacks it
-OPENMP = ["-fopenmp"]
-
-_lib = None          # the loaded CDLL, False once it is known to be unavailable
-_why: str | None = None
-_warned = False
+WHAT = "plant step"
 
 _dp = ctypes.POINTER(ctypes.c_double)
 
 
-def enabled() -> bool:
-    """False when ``FLEXARM_NATIVE=0`` (or ``false``/``no``/``off``)."""
-    return os.environ.get("FLEXARM_NATIVE", "1").strip().lower() not in ("0", "false", "no", "off")
-
-
-def _prefix() -> Path:
-    import pinocchio as pin
-    return Path(pin.__file__).resolve().parents[4]  # .../cmeel.prefix/lib/pythonX.Y/site-packages/pinocchio
-
-
-def _cache_dir() -> Path:
-    root = os.environ.get("FLEXARM_CACHE")
-    base = Path(root) if root else Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "flexarm"
-    return base / "native"
-
-
-def _key(prefix: Path) -> str:
-    import pinocchio as pin
-    h = hashlib.sha256(SOURCE.read_bytes())
-    h.update(" ".join(FLAGS + OPENMP + DEFINES).encode())
-    h.update(f"{pin.__version__}|{prefix}|{platform.machine()}|{sys.platform}|{ABI_VERSION}".encode())
-    return h.hexdigest()[:16]
-
-
-def _command(prefix: Path, out: Path, openmp: bool = True) -> list[str]:
-    cxx = os.environ.get("CXX") or shutil.which("c++") or shutil.which("g++") or shutil.which("clang++")
-    if cxx is None:
-        raise RuntimeError("no C++ compiler found (set CXX or install g++)")
-    inc, lib = prefix / "include", prefix / "lib"
-    for need in (inc / "pinocchio" / "multibody.hpp", inc / "eigen3" / "Eigen" / "Core"):
-        if not need.exists():
-            raise RuntimeError(f"missing header {need} (the Eigen headers come from `pip install cmeel-eigen`)")
-    return [cxx, *FLAGS, *(OPENMP if openmp else []), *DEFINES, f"-I{inc}", f"-I{inc / 'eigen3'}", str(SOURCE),
-            "-o", str(out), f"-L{lib}", "-lpinocchio_default", "-lboost_serialization", f"-Wl,-rpath,{lib}"]
-
-
 def build(verbose: bool = True) -> Path:
-    """Compile (if not cached) and return the path of the shared library; raises on failure."""
-    prefix = _prefix()
-    target_dir = _cache_dir() / _key(prefix)
-    target = target_dir / "_plant.so"
-    if target.exists():
-        return target
-    target_dir.mkdir(parents=True, exist_ok=True)
-    with open(target_dir / ".lock", "w") as lock:
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:  # another process is building the same key: wait for it
-            if verbose:
-                _say(f"flexarm: another process is compiling the plant step into {target_dir}; waiting for it")
-            fcntl.flock(lock, fcntl.LOCK_EX)
-        if target.exists():
-            return target
-        fd, tmp = tempfile.mkstemp(suffix=".so", dir=target_dir)
-        os.close(fd)
-        try:
-            cmd = _command(prefix, Path(tmp))
-            if verbose:  # always, terminal or not (scripts, notebooks, CI logs): a 2 min silence looks like a hang
-                _say(f"flexarm: compiling the plant step (once, ~2 min: RK4 over Pinocchio's ABA, {SOURCE.name} "
-                     f"with {Path(cmd[0]).name}) into {target}")
-            start = time.monotonic()
-            proc = subprocess.run(cmd, capture_output=True, text=True)
-            if proc.returncode != 0:  # a compiler without OpenMP: the batched step then runs on one thread
-                proc = subprocess.run(_command(prefix, Path(tmp), openmp=False), capture_output=True, text=True)
-            if proc.returncode != 0:
-                if verbose:
-                    _say(f"flexarm: compiling the plant step failed after {time.monotonic() - start:.0f} s")
-                raise RuntimeError(f"compiling {SOURCE.name} failed:\n{proc.stderr[-2000:]}")
-            os.replace(tmp, target)  # atomic: readers see no library or a whole one
-            if verbose:
-                _say(f"flexarm: plant step compiled in {time.monotonic() - start:.0f} s, cached in {target_dir}")
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-    return target
-
-
-def _say(line: str) -> None:
-    """One line on stderr (when there is one: pythonw has none)."""
-    if sys.stderr is not None:
-        print(line, file=sys.stderr, flush=True)
+    """Compile the plant step (if not cached) and return the path of its shared library; raises on
+    failure (:func:`flexarm.native.build`)."""
+    return native.build(SOURCE, abi=ABI_VERSION, what=WHAT, verbose=verbose)
 
 
 def _declare(lib) -> None:
@@ -171,28 +70,11 @@ def _declare(lib) -> None:
 
 
 def library():
-    """The loaded library, or None (after one warning) when it cannot be built or loaded."""
-    global _lib, _why, _warned
-    if _lib is None:
-        try:
-            path = build()
-            # OpenMP threads of the batched step sleep when idle instead of spinning (on a small machine a
-            # spinning thread steals the core the Python law runs on); the user's setting wins
-            os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-            lib = ctypes.CDLL(str(path))
-            _declare(lib)
-            if lib.fj_abi_version() != ABI_VERSION or lib.fj_max_substeps() != MAX_SUBSTEPS_PER_CALL:
-                raise RuntimeError("stale native library (ABI version mismatch)")
-            _lib = lib
-        except Exception as exc:  # no compiler, no headers, failed build: the Python path is used
-            _lib, _why = False, f"{type(exc).__name__}: {exc}"
-    if _lib is False:
-        if not _warned:
-            _warned = True
-            warnings.warn(f"flexarm: native plant step unavailable, using the Python path ({_why})",
-                          RuntimeWarning, stacklevel=3)
-        return None
-    return _lib
+    """The loaded library, or None (after one warning) when it cannot be built or loaded
+    (:func:`flexarm.native.load`)."""
+    return native.load(SOURCE, abi=ABI_VERSION, what=WHAT, declare=_declare, stacklevel=4,
+                       check=lambda lib: lib.fj_abi_version() == ABI_VERSION
+                       and lib.fj_max_substeps() == MAX_SUBSTEPS_PER_CALL)
 
 
 def supports(plant, disturbances=()) -> bool:
