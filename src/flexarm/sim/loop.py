@@ -28,6 +28,7 @@ from flexarm.sim.sizing import (
     linearised_stack,
     magnitudes,
     one_blas_thread,
+    sizing_magnitude,
     substep_count,
 )
 from flexarm.validation import check_sample_time, check_time  # noqa: F401  (check_time re-exported)
@@ -48,7 +49,8 @@ def mode_points(reference, points: int = 16) -> np.ndarray:
     return np.array([reference(float(t)).q for t in ts], dtype=float)
 
 
-def fastest_mode(plant, reference=None, points: int = 16, *, configurations=None, method: str = "auto") -> float:
+def fastest_mode(plant, reference=None, points: int = 16, *, configurations=None, method: str = "auto",
+                 sample_time: float | None = None) -> float:
     """max |λ| [1/s] of the linearised plant over ``points`` configurations of the reference.
 
     Parameters
@@ -68,11 +70,18 @@ def fastest_mode(plant, reference=None, points: int = 16, *, configurations=None
         O(n²) per iteration, equal to the exact value to ~1e-14 relative); "auto": exact up to
         :data:`flexarm.sim.sizing.EXACT_MODES_MAX_JOINTS` joints, so every run of a catalog arm keeps its
         step size bit for bit, largest above (a 200-link chain in about a second). Single-threaded BLAS.
+    sample_time : float, optional
+        T [s] of the run being sized: then only the points that can change the substep count
+        ceil(T·|λ|max/RK4_STEP_FACTOR) are computed by ``method``, the others settled by a rigorous upper
+        bound (:func:`flexarm.sim.sizing.sizing_magnitude`): the same substep count, the value the max
+        over the points computed (what :class:`ClosedLoop` sizes its step with).
     """
     qs = mode_points(reference, points) if configurations is None else np.asarray(configurations, float)
     if getattr(plant, "rigid", False):  # a RigidPlant (no joint springs): its own rigid linearisation
         with one_blas_thread():
             return plant.fastest_mode(qs)
+    if sample_time is not None:
+        return sizing_magnitude(*linearised_stack(plant, qs), float(sample_time), method=method)[0]
     return float(magnitudes(*linearised_stack(plant, qs), method=method).max())
 
 
@@ -169,7 +178,7 @@ class ClosedLoop:
         self.sensors = sensors
         self.chain = sensors.start(plant, self.T)
         qs = mode_points(reference) if mode_configurations is None else np.asarray(mode_configurations, float)
-        self.fastest = fastest_mode(plant, configurations=qs)
+        self.fastest = fastest_mode(plant, configurations=qs, sample_time=self.T)
         # capped (ConfigError naming the joint), a warning when stiff for T: flexarm.sim.sizing
         self.substeps = substep_count(plant, self.T, self.fastest, qs, substeps=substeps, max_substeps=max_substeps,
                                       fastest_at=lambda q: fastest_mode(plant, configurations=[q]),

@@ -19,6 +19,26 @@ Two ways to get |λ|max at one configuration:
   One Cholesky and a few triangular solves of size n per point, then O(n²) per Arnoldi step: a
   200-link chain sizes its step in about a second instead of minutes (tests/test_numerics.py).
 
+For sizing a run's step (``fastest_mode(..., sample_time=T)``, what :class:`ClosedLoop` calls) neither is
+needed at every configuration: a rigorous upper bound of |λ|max per point (:func:`magnitude_bounds`, two
+symmetric eigenvalue problems of size 2n, below) picks the point to compute (its |λ| by the path above is a
+lower bound of the maximum), and only the points whose bound could still raise the substep count are
+computed too (:func:`sizing_magnitude`). The substep count is therefore the one of the max over all points,
+always; the reported |λ|max is the max over the points computed (on every arm measured, the point of the
+largest bound is the point of the largest |λ|: the same value bit for bit).
+
+The bound. For an eigenpair (λ, x) of the quadratic problem (λ² M_f + λ D_f + K_f) x = 0 (the eigenvalues
+of A) put m = x*M_f x > 0, d = x*D_f x, k = x*K_f x (real: M_f, D_f, K_f symmetric, ∂G/∂q a Hessian), so
+m λ² + d λ + k = 0. With L Lᵀ = M_f, K̃ = L⁻¹ K_f L⁻ᵀ, D̃ = L⁻¹ D_f L⁻ᵀ, κ₊ = max(0, λmax(K̃)),
+κ₋ = max(0, -λmin(K̃)), δ = max |λ(D̃)|:
+
+* λ not real: the roots of a real quadratic are conjugate, |λ|² = k/m <= κ₊;
+* λ real: |λ| <= |d|/(2m) + √(d²/(4m²) + max(0, -k/m)) <= δ/2 + √(δ²/4 + κ₋)
+  (for k >= 0 both real roots are <= |d|/m <= δ in magnitude),
+
+so |λ|max <= max(√κ₊, δ/2 + √(δ²/4 + κ₋)) (times 1 + ``BOUND_MARGIN`` for the rounding). For a lightly
+damped arm this is the undamped fastest frequency, 1e-6 (panda) to 6e-4 (one link) above |λ|max.
+
 All of it runs with single-threaded BLAS (threadpoolctl, when installed): on a small shared machine a
 multi-threaded OpenBLAS stalled a 28-joint set-up for seconds instead of tens of milliseconds.
 
@@ -208,6 +228,75 @@ def magnitudes(Mf: np.ndarray, Df: np.ndarray, Kf: np.ndarray, method: str = "au
         if method == "exact" or (method == "auto" and n <= EXACT_MODES_MAX_JOINTS):
             return exact_magnitudes(Mf, Df, Kf)
         return np.array([largest_magnitude(Mf[i], Df[i], Kf[i]) for i in range(len(Mf))])
+
+
+#: relative margin on :func:`magnitude_bounds` for the rounding of the Cholesky factor, the congruence and
+#: the symmetric eigenvalues (each ~1e-15 relative; the bound only decides which points are computed)
+BOUND_MARGIN = 1e-8
+
+#: above this relative antisymmetric part of K̃ (∂G/∂q is a Hessian: measured ~1e-16) the bound is not
+#: used and every point is computed
+SYMMETRY_TOLERANCE = 1e-10
+
+
+def magnitude_bounds(Mf: np.ndarray, Df: np.ndarray, Kf: np.ndarray) -> np.ndarray | None:
+    """Upper bounds [1/s] of max |λ| per point (P,) of the stacked (Mf, Df, Kf) (P, 2n, 2n).
+
+    max(√κ₊, δ/2 + √(δ²/4 + κ₋)) · (1 + ``BOUND_MARGIN``) from the symmetric eigenvalues of
+    K̃ = L⁻¹ K_f L⁻ᵀ and D̃ = L⁻¹ D_f L⁻ᵀ, L Lᵀ = M_f (the module docstring proves the bound).
+
+    Returns
+    -------
+    ndarray or None
+        The bounds; None when they cannot be trusted (M_f not positive definite, a non-finite entry, or
+        K̃ not symmetric to ``SYMMETRY_TOLERANCE``): the caller computes every point then.
+    """
+    try:
+        Linv = np.linalg.inv(np.linalg.cholesky(Mf))
+    except np.linalg.LinAlgError:
+        return None
+    LinvT = np.swapaxes(Linv, -1, -2)
+    K = Linv @ Kf @ LinvT
+    D = Linv @ Df @ LinvT
+    if not (np.all(np.isfinite(K)) and np.all(np.isfinite(D))):
+        return None
+    KT = np.swapaxes(K, -1, -2)
+    scale = np.abs(K).max(axis=(-2, -1))
+    if np.any(np.abs(K - KT).max(axis=(-2, -1)) > SYMMETRY_TOLERANCE * scale):
+        return None
+    k = np.linalg.eigvalsh(0.5 * (K + KT))
+    d = np.abs(np.linalg.eigvalsh(0.5 * (D + np.swapaxes(D, -1, -2)))).max(axis=-1)
+    kp, km = np.maximum(k[:, -1], 0.0), np.maximum(-k[:, 0], 0.0)
+    return np.maximum(np.sqrt(kp), 0.5 * d + np.sqrt(0.25 * d * d + km)) * (1.0 + BOUND_MARGIN)
+
+
+def substeps_for(sample_time: float, magnitude) -> np.ndarray:
+    """ceil(T·|λ| / RK4_STEP_FACTOR), at least 1: the substep count :func:`substep_count` derives (elementwise)."""
+    return np.maximum(1, np.ceil(sample_time * np.asarray(magnitude, float) / RK4_STEP_FACTOR))
+
+
+def sizing_magnitude(Mf: np.ndarray, Df: np.ndarray, Kf: np.ndarray, sample_time: float,
+                     method: str = "auto") -> tuple[float, int]:
+    """The |λ| [1/s] that sizes the RK4 step over the stacked points (P, 2n, 2n), and how many points were
+    computed (the rest are settled by :func:`magnitude_bounds`).
+
+    The point of the largest bound is computed by ``method`` (:func:`magnitudes`), then every point whose
+    bound asks more substeps than that value (:func:`substeps_for`). The result is the max over the points
+    computed: <= the max over all points, with the same substep count (a point not computed has
+    |λ| <= its bound, which asks no more substeps), and the max itself whenever the point of the largest
+    bound is the point of the largest |λ|. Single-threaded BLAS; without usable bounds every point is
+    computed."""
+    with one_blas_thread():
+        bounds = magnitude_bounds(Mf, Df, Kf) if len(Mf) > 1 else None
+        if bounds is None:
+            return float(magnitudes(Mf, Df, Kf, method=method).max()), len(Mf)
+        top = int(np.argmax(bounds))
+        lam = float(magnitudes(Mf[top:top + 1], Df[top:top + 1], Kf[top:top + 1], method=method)[0])
+        rest = np.flatnonzero(substeps_for(sample_time, bounds) > substeps_for(sample_time, lam))
+        rest = rest[rest != top]
+        if len(rest):
+            lam = max(lam, float(magnitudes(Mf[rest], Df[rest], Kf[rest], method=method).max()))
+        return lam, 1 + len(rest)
 
 
 def fastest_joint(plant, configuration) -> tuple[int, float]:
