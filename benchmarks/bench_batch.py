@@ -8,16 +8,24 @@ flexible panda (septic joint move), B plants with joint stiffness and rotor iner
 sequential runs, of the batch on one thread and on two OpenMP threads (OMP_WAIT_POLICY=PASSIVE,
 flexarm's default, and ACTIVE, measured in a child process since libgomp reads it once at load), the
 speed-ups, and the largest state difference between the batch and the sequential runs (0: same bits).
+
+Then the goal-3 table (:func:`goal3`, also what ``bench_perf.py --check`` uses): the panda case only,
+``simulate_batch`` on 2 threads, B sequential ``simulate`` calls and native ``mujoco.rollout`` of the same
+B plants on 2 threads (one MjData per thread; PD + gravity in the actuators, ``bench_perf.NativeAnchor``),
+the rounds of the three interleaved, median [min-max]; then the same with another process holding one core
+(a Python busy loop), batch/sequential and batch/MuJoCo for both.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -93,10 +101,112 @@ def active_wait(rollouts: int, rounds: int) -> list[dict] | None:
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+def spread(values) -> tuple[float, float, float]:
+    """(median, min, max)."""
+    return float(np.median(values)), float(np.min(values)), float(np.max(values))
+
+
+@contextlib.contextmanager
+def busy_core():
+    """Another process holding one core for the block (a Python busy loop, ended by its own handle)."""
+    proc = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.2)  # running before the timings start
+        yield proc.pid
+    finally:
+        proc.terminate()
+        proc.wait()
+
+
+def goal3(rollouts: int = 64, rounds: int = 3, threads: int = 2) -> dict:
+    """Goal 3 of the performance issue on the panda PD + gravity move (B rollouts, plants spread ±20 %):
+    ``simulate_batch`` on ``threads`` threads against B sequential ``simulate`` calls and against native
+    ``mujoco.rollout`` on ``threads`` threads (the law in the actuators, :class:`bench_perf.NativeAnchor`),
+    the rounds of the three interleaved; then the same with another process holding one core (the two
+    cores of the benchmark machine are shared: "no added load" is the machine as found).
+
+    Returns
+    -------
+    dict
+        ``walls`` {"seq", "batch", "mujoco"} and ``loaded`` (same keys) of (median, min, max) wall times
+        [s]; ``work`` rollouts x simulated s; ``dx`` the largest state difference batch - sequential;
+        ``dev`` the largest link deviation native MuJoCo - flexarm [rad] (the sampling effect,
+        ``bench_perf.ANCHOR_TOLERANCE``); ``ok`` and ``verdicts``: batch >= 0.9 x native MuJoCo and
+        batch >= 0.9 x sequential (the goal with 10 % slack), idle and loaded.
+    """
+    sys.path.insert(0, str(Path(__file__).parent))
+    from bench_perf import ANCHOR_TOLERANCE, NativeAnchor, link_deviation
+
+    name, plant, make, ref = list(cases())[1]
+    plants = rollout_plants(plant, rollouts)
+    simulate(plants[0], make(plants[0]), ref, sample_time=T, duration=0.01)  # compiled step loaded
+    seq = [simulate(p, make(p), ref, sample_time=T) for p in plants]
+    substeps = seq[0].meta["substeps"]
+    assert all(r.meta["substeps"] == substeps for r in seq), "one substep count for the MuJoCo models"
+    anchor = NativeAnchor(plants, [make(p) for p in plants], ref, T, substeps, threads,
+                          np.array([r.x[0] for r in seq]))
+    anchor.run()  # warm
+    X = anchor.states()
+    dev = max(link_deviation(X[b], r) for b, r in enumerate(seq))
+    paths = {"seq": lambda: [simulate(p, make(p), ref, sample_time=T) for p in plants],
+             "batch": lambda: simulate_batch(plants, [make(p) for p in plants], ref, sample_time=T,
+                                             threads=threads),
+             "mujoco": anchor.run}
+
+    def measure_rounds():
+        walls = {k: [] for k in paths}
+        out = None
+        for _ in range(rounds):
+            for k, fn in paths.items():
+                if k == "mujoco":
+                    walls[k].append(fn())
+                    continue
+                start = time.perf_counter()
+                res = fn()
+                walls[k].append(time.perf_counter() - start)
+                if k == "batch":
+                    out = res
+        return {k: spread(v) for k, v in walls.items()}, out
+
+    walls, res = measure_rounds()
+    dx = max(float(np.abs(a.x - b.x).max()) for a, b in zip(res, seq, strict=True))
+    with busy_core():
+        loaded, _ = measure_rounds()
+    anchor.close()
+    verdicts = []
+    for label, w in (("no added load", walls), ("one core held", loaded)):
+        vs_mj, vs_seq = w["mujoco"][0] / w["batch"][0], w["seq"][0] / w["batch"][0]
+        verdicts.append((f"{label}: batch/native MuJoCo {vs_mj:.2f}", vs_mj >= 0.9))
+        verdicts.append((f"{label}: batch/sequential {vs_seq:.2f}", vs_seq >= 0.9))
+    return {"name": name, "rollouts": rollouts, "threads": threads, "work": rollouts * float(ref.duration),
+            "walls": walls, "loaded": loaded, "dx": dx, "dev": dev, "tolerance": ANCHOR_TOLERANCE,
+            "substeps": substeps, "rounds": rounds, "verdicts": verdicts,
+            "ok": all(ok for _, ok in verdicts) and dev <= ANCHOR_TOLERANCE}
+
+
+def print_goal3(g: dict) -> None:
+    """The goal-3 table of :func:`goal3`."""
+    th, work = g["threads"], g["work"]
+    print(f"\n{g['name']}: {g['rollouts']} rollouts, {th} threads, median of {g['rounds']} interleaved rounds "
+          f"[min-max]: rollouts x simulated s per wall s (m = {g['substeps']})\n")
+    head = (f"{'machine':16s} {'sequential':>20s} {f'simulate_batch {th} th':>20s} "
+            f"{f'mujoco.rollout {th} th':>20s} {'batch/seq':>9s} {'batch/mj':>8s}")
+    print(head)
+    print("-" * len(head))
+    for label, w in (("no added load", g["walls"]), ("one core held", g["loaded"])):
+        cell = lambda k, w=w: f"{work / w[k][0]:.1f} [{work / w[k][2]:.1f}-{work / w[k][1]:.1f}]"  # noqa: E731
+        print(f"{label:16s} {cell('seq'):>20s} {cell('batch'):>20s} {cell('mujoco'):>20s} "
+              f"{w['seq'][0] / w['batch'][0]:9.2f} {w['mujoco'][0] / w['batch'][0]:8.2f}")
+    print(f"|Δx| batch-sequential {g['dx']:.1e}; |Δq1| native MuJoCo-flexarm {g['dev']:.1e} rad "
+          f"(tolerance {g['tolerance']:.1e}: the actuator PD is continuous, flexarm's sampled)")
+    print("goal 3: " + "; ".join(f"{text} {'ok' if ok else 'BELOW'}" for text, ok in g["verdicts"]))
+
+
 def main(argv=None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rollouts", type=int, default=64)
     parser.add_argument("--rounds", type=int, default=3, help="timed runs per column (best is kept)")
+    parser.add_argument("--no-goal3", action="store_true", help="skip the native MuJoCo / loaded-core table")
     parser.add_argument("--child-threads", type=int, default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child_threads is not None:
@@ -115,6 +225,8 @@ def main(argv=None) -> list[dict]:
         print(f"{r['name']:14s} {work / seq:10.1f} {column(work, seq, r['batch1'], 16)} "
               f"{column(work, seq, r['batch2'], 16)} {column(work, seq, a.get('batch2'), 17)} "
               f"{max(r['dx1'], r['dx2']):14.1e}")
+    if not args.no_goal3:
+        print_goal3(goal3(args.rollouts, args.rounds))
     return rows
 
 

@@ -3,21 +3,31 @@
 Run: ``python benchmarks/bench_perf.py [--rounds R] [--quick] [--check]`` (MuJoCo: ``pip install -e ".[bench]"``;
 without it the MuJoCo columns are left empty).
 
-Cases (ideal sensors, one rollout each, best of R; RK4 at the step ``simulate`` picks, 1 kHz control):
+Cases (ideal sensors, one rollout each, R rounds with the paths interleaved, median [min-max]; RK4 at the
+step ``simulate`` picks, 1 kHz control):
   * PD + gravity compensation (``PDGravity``) on scara2 (Cartesian square of 5.7) and on the flexible
     panda (septic joint move of ``bench_sim``);
   * the chapter 5 motor-only sliding-observer law (``ch5.working_law``, ObserverTracking) on scara2;
   * the chapter 3 adaptive law (``AdaptiveController``, link + motor feedback) on the flexible panda.
 
 Columns:
-  * RTF py / RTF native: real-time factor (simulated s / wall s of the whole ``simulate`` call) with the
+  * RTF py / RTF compiled: real-time factor (simulated s / wall s of the whole ``simulate`` call) with the
     Python plant step (``FLEXARM_NATIVE=0``) and with the compiled one (default);
-  * RTF mujoco: the same plant modelled in MuJoCo (per joint two coincident hinges: rotor hinge with
+  * RTF mujoco-py: the same plant modelled in MuJoCo (per joint two coincident hinges: rotor hinge with
     armature Jm and damping Dm, deflection hinge with stiffness Ks, link damping D through a fixed
     tendon over both), RK4 at the same step, stepped from Python with the same law (reference
     tabulated in the timing, the law gets the same Measurement/ReferenceSample objects, built the same
     way). Before timing, MuJoCo is driven open loop by flexarm's torque sequence from the same initial
-    state and its state must match flexarm's to 1e-6 (the ``|Δx|`` column);
+    state and its state must match flexarm's to 1e-6 (the ``|Δx| mj open`` column);
+  * RTF mujoco native (PD + gravity only): the anchor without Python in the loop (:class:`NativeAnchor`):
+    the motor PD in MuJoCo ``general`` actuators, the law's reference part K_p q2d + K_v q̇2d + G(q1d)
+    (PDGravity compensates gravity at the desired link angle: a function of time only) as the control
+    sequence, one ``mujoco.rollout`` call per run, RK4 at flexarm's step. The wall time is the rollout
+    call alone (model compile, control tabulation and thread pool outside it: the strictest anchor). Its
+    PD acts continuously where flexarm's law is sampled and held, so the responses differ by the
+    sampling: ``|Δq1| anchor`` must be within :data:`ANCHOR_TOLERANCE`, and its ratio at T and T/2 is ~2
+    (first order in T: the sampling, not a model difference);
+  * comp./native: median over the rounds of (native MuJoCo wall / compiled flexarm wall), goal 2;
   * floor: the Pinocchio-call floor of the flexarm run: every Pinocchio call the run makes (counted by
     wrapping the ``pinocchio`` functions for one run; the compiled step's ABA and end-point kinematics
     counted by formula: samples x substeps x 4 ABA; one FK per sample for the end point, one more
@@ -25,12 +35,20 @@ Columns:
     with timeit on the arguments of the run (best of R);
   * law µs: per-sample cost of the law (replayed on the run's own measurements, mean of one pass).
 
-What the flexarm wall time holds and MuJoCo's does not: tabulating the reference is in both; sizing the
-RK4 step from the plant's modes, the end-point kinematics of the Result and the logging of the law's
-internals are flexarm's only (the MuJoCo model is built before its timing starts).
+What the flexarm wall time holds and MuJoCo's does not: tabulating the reference is in flexarm's and in
+mujoco-py's; sizing the RK4 step from the plant's modes, the end-point kinematics of the Result and the
+logging of the law's internals are flexarm's only (the MuJoCo models are built before their timing).
 
-Then (not with ``--quick``) the batched-rollout table of ``bench_batch.py``: 64 rollouts in lockstep
-against 64 sequential runs.
+Then (not with ``--quick``): the set-up table (step sizing by all eigenvalues with one and with the
+BLAS's own threads, and by the bound that ``simulate`` uses now, :mod:`flexarm.sim.sizing`), the
+lockstep table of ``bench_batch.py``, its goal-3 table (64 panda rollouts: ``simulate_batch`` on 2 threads,
+64 sequential ``simulate`` calls and native ``mujoco.rollout`` on 2 threads, interleaved, then with another
+process holding one core) and the per-law table of ``bench_laws.py`` (every registered law, scara2 and panda).
+
+``--check`` (goals 1-3 of the performance issue, 10 % slack, all measured in this one run): exit 0 only
+when every law is within 1.1 x its goal (``bench_laws --check``), compiled flexarm's RTF >= 0.9 x native
+MuJoCo's on both PD + gravity cases (and the anchor within its tolerance), and the 2-thread batch
+>= 0.9 x native ``mujoco.rollout`` on 2 threads and >= 0.9 x sequential, without and with a core loaded.
 """
 
 from __future__ import annotations
@@ -43,15 +61,17 @@ import os
 import sys
 import time
 import timeit
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
+import flexarm as fa
 import flexarm.scenarios.ch3 as ch3
 import flexarm.scenarios.ch5 as c5
 from flexarm.control import PDGravity
-from flexarm.flexjoint import thesis
+from flexarm.flexjoint import FlexibleJointArm, thesis, with_drives
 from flexarm.scenarios.baselines import flexible_panda
 from flexarm.signals import ReferenceSample
 from flexarm.sim import simulate
@@ -157,9 +177,13 @@ def floor(plant, make_law, ref, res, T: float, rounds: int) -> tuple[float, dict
 
 
 # ----------------------------------------------------------------------------- MuJoCo twin
-def mujoco_xml(plant, timestep: float) -> str:
+def mujoco_xml(plant, timestep: float, pd=None) -> str:
     """MJCF of the flexible-joint plant: per joint a rotor hinge (armature Jm, damping Dm, motor) and a
-    coincident deflection hinge (stiffness Ks) in the link body; link damping D by a fixed tendon."""
+    coincident deflection hinge (stiffness Ks) in the link body; link damping D by a fixed tendon.
+
+    With ``pd = (kp, kv)`` (n,) each the actuators are the motor-side PD: ``general`` actuators on the
+    rotor hinges with force = ctrl - kp q2 - kv q̇2 (gain 1, affine bias 0, -kp, -kv), evaluated by
+    MuJoCo at every RK4 stage; ctrl carries the feed-forward."""
     model = plant.arm.model
     axes = {"JointModelRX": (1, 0, 0), "JointModelRY": (0, 1, 0), "JointModelRZ": (0, 0, 1)}
     children: dict[int, list[int]] = {}
@@ -191,7 +215,12 @@ def mujoco_xml(plant, timestep: float) -> str:
     n = plant.n
     tendons = "\n".join(f'    <fixed name="d{i}" damping="{float(plant.D[i])!r}"><joint joint="rotor{i}" coef="1"/>'
                         f'<joint joint="defl{i}" coef="1"/></fixed>' for i in range(n))
-    motors = "\n".join(f'    <motor joint="rotor{i}" gear="1"/>' for i in range(n))
+    if pd is None:
+        motors = "\n".join(f'    <motor joint="rotor{i}" gear="1"/>' for i in range(n))
+    else:
+        kp, kv = (np.broadcast_to(np.asarray(g, float), (n,)) for g in pd)
+        motors = "\n".join(f'    <general joint="rotor{i}" gear="1" gainprm="1" biastype="affine" '
+                            f'biasprm="0 {-float(kp[i])!r} {-float(kv[i])!r}"/>' for i in range(n))
     return f"""<mujoco model="flexarm twin">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{timestep!r}" integrator="RK4" gravity="{f(model.gravity.linear)}">
@@ -278,6 +307,113 @@ class MujocoTwin:
         return wall, X
 
 
+# ----------------------------------------------------------------------------- native MuJoCo anchor
+#: largest link-angle deviation [rad] allowed between the native MuJoCo anchor and flexarm over a PD +
+#: gravity run at T = 1 ms: MuJoCo's actuator PD acts continuously (every RK4 stage), flexarm's law is
+#: sampled and held, so the responses differ by the sampling (measured 1.7e-3 rad on scara2's square,
+#: 4.4e-4 on the panda move), proportional to T (halved at T/2: the ``dev T/(T/2)`` column, ~2)
+ANCHOR_TOLERANCE = 2.5e-3
+
+
+def feedforward(law, ref, N: int, T: float) -> np.ndarray:
+    """(N, n) feed-forward of a PDGravity law per sample: the law itself evaluated with q2 = q̇2 = 0, i.e.
+    K_p q2d + K_v q̇2d + G(q1d) (the law is linear in (q2, q̇2): u = ff - K_p q2 - K_v q̇2)."""
+    t = np.arange(N) * T
+    R = ref.sample(t)
+    ee = R.get("x")
+    zero = np.zeros(law.kp.shape)
+    out = np.empty((N, len(zero)))
+    for k in range(N):
+        meas = measurement(t[k], {"q2": zero, "v2": zero}, "feedforward")
+        r = ReferenceSample(t[k], *(R[key][k] for key in REF_KEYS), None if ee is None else ee[k])
+        if k == 0:
+            law.reset(t[k], meas, r)
+        out[k] = law(t[k], meas, r)
+    return out
+
+
+class NativeAnchor:
+    """PD + gravity (``PDGravity``) expressed inside MuJoCo and stepped by ``mujoco.rollout``, no Python in the
+    loop: the motor-side PD in ``general`` actuators (:func:`mujoco_xml` with ``pd``), the law's reference
+    part K_p q2d + K_v q̇2d + G(q1d) (a function of time only: PDGravity compensates gravity at the desired
+    link angle) as the control sequence, tabulated per sample (:func:`feedforward`, outside the timing,
+    like the model compile) and held over the sample's ``substeps`` RK4 steps of T/substeps.
+
+    How it differs from flexarm's law: flexarm samples u at t_k and holds it over the sample; here the PD
+    part follows the state within the sample (continuous-time PD), so the responses agree to the sampling
+    effect (:data:`ANCHOR_TOLERANCE`), not to rounding.
+
+    Parameters
+    ----------
+    plants : sequence of FlexibleJointArm
+        One per rollout (one MjModel each, same size signature).
+    laws : sequence of PDGravity
+        Their laws (gains and feed-forward).
+    ref : Reference
+    T : float
+        Control period [s].
+    substeps : int
+        RK4 steps per sample (flexarm's).
+    nthread : int
+        Threads of ``mujoco.rollout`` (0: the calling thread; k > 0: a pool of k, one MjData each).
+    x0 : (B, 4n) or (4n,)
+        Initial states (flexarm's state layout).
+    """
+
+    def __init__(self, plants, laws, ref, T: float, substeps: int, nthread: int, x0):
+        import mujoco
+        import mujoco.rollout
+
+        self.mj, self.n, self.m, self.T = mujoco, plants[0].n, substeps, T
+        self.models = [mujoco.MjModel.from_xml_string(mujoco_xml(p, T / substeps, pd=(law.kp, law.kv)))
+                       for p, law in zip(plants, laws, strict=True)]
+        self.datas = [mujoco.MjData(self.models[0]) for _ in range(max(1, nthread))]
+        self.N = round(ref.duration / T) + 1
+        ff = np.array([feedforward(law, ref, self.N, T) for law in laws])  # (B, N, n)
+        self.control = np.repeat(ff[:, :-1], substeps, axis=1)  # (B, (N-1) m, n): held over each sample
+        x0 = np.atleast_2d(x0)
+        spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+        self.initial = []
+        for b, model in enumerate(self.models):
+            d, x = self.datas[0], x0[b if len(x0) > 1 else 0]
+            mujoco.mj_resetData(model, d)
+            q1, v1, q2, v2 = np.split(x, 4)
+            d.qpos[0::2], d.qpos[1::2] = q2, q1 - q2
+            d.qvel[0::2], d.qvel[1::2] = v2, v1 - v2
+            state = np.empty(mujoco.mj_stateSize(model, spec))
+            mujoco.mj_getState(model, d, state, spec)
+            self.initial.append(state)
+        self.initial = np.array(self.initial)
+        self.nq = self.models[0].nq
+        self.state = np.empty((len(self.models), self.control.shape[1], len(self.initial[0])))
+        self.sensordata = np.empty((len(self.models), self.control.shape[1], 0))
+        self.pool = mujoco.rollout.Rollout(nthread=nthread)  # started outside the timing
+
+    def run(self) -> float:
+        """Wall time [s] of one ``rollout`` call over all rollouts."""
+        start = time.perf_counter()
+        self.pool.rollout(self.models, self.datas, self.initial, self.control, state=self.state,
+                          sensordata=self.sensordata)
+        return time.perf_counter() - start
+
+    def states(self) -> np.ndarray:
+        """(B, N, 4n) at the sample instants in flexarm's layout (q1, v1, q2, v2), from the last run."""
+        nq, m = self.nq, self.m
+        S = np.concatenate([self.initial[:, None], self.state[:, m - 1::m]], axis=1)
+        qpos, qvel = S[..., 1:1 + nq], S[..., 1 + nq:1 + 2 * nq]
+        return np.concatenate([qpos[..., 0::2] + qpos[..., 1::2], qvel[..., 0::2] + qvel[..., 1::2],
+                               qpos[..., 0::2], qvel[..., 0::2]], axis=-1)
+
+    def close(self) -> None:
+        self.pool.close()
+
+
+def link_deviation(X: np.ndarray, res) -> float:
+    """max |q1 - q1 flexarm| [rad] over the run and the joints."""
+    n = res.x.shape[1] // 4
+    return float(np.abs(X[:, :n] - res.x[:, :n]).max())
+
+
 # ----------------------------------------------------------------------------- one case
 def law_cost_us(make_law, ref, res, T: float) -> float:
     """Mean per-sample cost of the law replayed on the run's own measurements and reference."""
@@ -294,9 +430,26 @@ def law_cost_us(make_law, ref, res, T: float) -> float:
     return (time.perf_counter() - start) / N * 1e6
 
 
+def spread(values) -> tuple[float, float, float]:
+    """(median, min, max)."""
+    return float(np.median(values)), float(np.min(values)), float(np.max(values))
+
+
+def anchor_deviation(plant, make_law, ref, T: float) -> tuple[float, float]:
+    """(max link deviation native MuJoCo - flexarm [rad] at T, that at T / T/2): the sampling check."""
+    devs = []
+    for Ti in (T, T / 2):
+        res = simulate(plant, make_law(), ref, sample_time=Ti)
+        anchor = NativeAnchor([plant], [make_law()], ref, Ti, res.meta["substeps"], 0, res.x[0])
+        anchor.run()
+        devs.append(link_deviation(anchor.states()[0], res))
+        anchor.close()
+    return devs[0], devs[0] / devs[1]
+
+
 def run_case(name, plant, make_law, ref, T: float, rounds: int, with_mujoco: bool) -> dict:
-    """One case: the rounds of the three paths interleaved (py, native, MuJoCo, py, native, ...), so that a
-    slow spell of the machine hits all of them; the best of each is kept."""
+    """One case: the rounds of the four paths interleaved (py, compiled, MuJoCo from Python, native MuJoCo,
+    py, ...), so that a slow spell of the machine hits all of them; medians and spreads are kept."""
     row = {"name": name, "T": T}
 
     def timed_simulate(on: bool):
@@ -309,13 +462,16 @@ def run_case(name, plant, make_law, ref, T: float, rounds: int, with_mujoco: boo
     row["py"], row["native"] = timed_simulate(False)[1], timed_simulate(True)[1]  # warm: twin built, MuJoCo ready
     res = row["native"]
     assert res.status == "ok" and row["py"].status == "ok", (name, res.status)
-    twin = None
+    twin = anchor = None
     if with_mujoco:
         twin = MujocoTwin(plant, T, res.meta["substeps"])
         X_open = twin.open_loop(res.x[0], res.u)
         row["dx_open"] = float(np.abs(X_open - res.x).max())
         assert row["dx_open"] < 1e-6, f"{name}: MuJoCo twin differs from flexarm by {row['dx_open']:.3g}"
-    walls: dict[str, list[float]] = {"py": [], "native": [], "mujoco": []}
+        if isinstance(make_law(), PDGravity):
+            anchor = NativeAnchor([plant], [make_law()], ref, T, res.meta["substeps"], 0, res.x[0])
+            anchor.run()  # warm
+    walls: dict[str, list[float]] = {"py": [], "native": [], "mujoco": [], "anchor": []}
     for _ in range(rounds):
         walls["py"].append(timed_simulate(False)[0])
         walls["native"].append(timed_simulate(True)[0])
@@ -323,11 +479,19 @@ def run_case(name, plant, make_law, ref, T: float, rounds: int, with_mujoco: boo
             wall, X_mj = twin.closed_loop(make_law(), ref, res.x[0], len(res.t))
             walls["mujoco"].append(wall)
             row["dx_closed"] = float(np.abs(X_mj - res.x).max())
+        if anchor is not None:
+            walls["anchor"].append(anchor.run())
     sim_t = float(res.t[-1])
-    row["wall_py"], row["wall_native"] = min(walls["py"]), min(walls["native"])
-    row["rtf_py"], row["rtf_native"] = sim_t / row["wall_py"], sim_t / row["wall_native"]
-    if twin is not None:
-        row["rtf_mujoco"] = sim_t / min(walls["mujoco"])
+    for path, w in walls.items():
+        if w:
+            row[f"wall_{path}"] = spread(w)
+            row[f"rtf_{path}"] = spread([sim_t / x for x in w])
+    if anchor is not None:
+        row["dev_anchor"] = link_deviation(anchor.states()[0], res)
+        anchor.close()
+        row["dev_anchor_T"], row["dev_ratio"] = anchor_deviation(plant, make_law, ref, T)
+        # compiled flexarm against native MuJoCo per round (same spell of the machine)
+        row["vs_anchor"] = spread([a / b for a, b in zip(walls["anchor"], walls["native"], strict=True)])
     row["same"] = float(np.abs(row["py"].x - res.x).max())
     row["floor"], row["split"] = floor(plant, make_law, ref, res, T, rounds=max(5, rounds))
     row["law_us"] = law_cost_us(make_law, ref, res, T)
@@ -335,13 +499,140 @@ def run_case(name, plant, make_law, ref, T: float, rounds: int, with_mujoco: boo
     return row
 
 
+# ----------------------------------------------------------------------------- set-up (step sizing)
+def chain_plant(n: int):
+    """A serial chain of n revolute 0.5 kg rods of 0.1 m (axes alternating y/x), Ks 1000, Jm 1e-3 (the long
+    chain of tests/test_numerics.py)."""
+    parts = [f'<robot name="chain{n}">', '<link name="base"/>']
+    for i in range(n):
+        parts.append(f'<link name="l{i}"><inertial><origin xyz="0 0 0.05"/><mass value="0.5"/>'
+                     '<inertia ixx="1e-3" iyy="1e-3" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial></link>')
+        parts.append(f'<joint name="j{i}" type="revolute"><parent link="{"base" if i == 0 else f"l{i - 1}"}"/>'
+                     f'<child link="l{i}"/><origin xyz="0 0 {0 if i == 0 else 0.1}"/>'
+                     f'<axis xyz="{"0 1 0" if i % 2 == 0 else "1 0 0"}"/>'
+                     '<limit lower="-3" upper="3" effort="100" velocity="2"/></joint>')
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the loader's end-effector notice
+        arm = fa.load("\n".join([*parts, "</robot>"]))
+    return FlexibleJointArm(arm, stiffness=1000.0, rotor_inertia=1e-3, link_damping=0.01, motor_damping=0.1)
+
+
+def setup_rows(rounds: int) -> list[dict]:
+    """Step sizing over the 16 mode points [ms]: all eigenvalues at every point with one BLAS thread (the
+    sizing before the bound), the same with the BLAS's own threads (before single-threaded BLAS), and the
+    bound (what ClosedLoop does now); medians and maxima of ``rounds`` calls each, interleaved."""
+    from flexarm.sim import sizing
+    from flexarm.sim.loop import fastest_mode, mode_points
+
+    panda, q0 = flexible_panda()
+    scara = thesis.scara2()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the URDF damping notice
+        ur5 = with_drives(fa.load("ur5"))
+    chain = chain_plant(28)
+    arms = [("scara2", scara, cartesian_square(profile="literal")),
+            ("panda", panda, rest_to_rest(q0, q0 + np.array([0.5, 0.3, -0.4, 0.4, 0.5, -0.3, 0.6]), 2.0, order=7)),
+            ("ur5 drives", ur5, rest_to_rest(ur5.arm.neutral(), ur5.arm.neutral() + 0.3, 1.0)),
+            ("chain28", chain, rest_to_rest(chain.arm.neutral(), chain.arm.neutral() + 0.1, 1.0))]
+    rows = []
+    for name, plant, ref in arms:
+        qs = mode_points(ref)
+        times: dict[str, list[float]] = {"exact1": [], "exactN": [], "bound": []}
+        for _ in range(rounds):
+            start = time.perf_counter()
+            old = fastest_mode(plant, configurations=qs)
+            times["exact1"].append(time.perf_counter() - start)
+            start = time.perf_counter()
+            stack = sizing.linearised_stack(plant, qs)
+            sizing.exact_magnitudes(*stack)  # no thread limit
+            times["exactN"].append(time.perf_counter() - start)
+            start = time.perf_counter()
+            new = fastest_mode(plant, configurations=qs, sample_time=T)
+            times["bound"].append(time.perf_counter() - start)
+        _, computed = sizing.sizing_magnitude(*sizing.linearised_stack(plant, qs), T)
+        rows.append({"name": name, "n": plant.n, "computed": computed, "same": new == old,
+                     "substeps": int(sizing.substeps_for(T, new)), "old_substeps": int(sizing.substeps_for(T, old)),
+                     **{k: (float(np.median(v)), float(np.max(v))) for k, v in times.items()}})
+    return rows
+
+
+def print_setup(rows: list[dict], rounds: int) -> None:
+    print(f"\nstep sizing (16 mode points, T = {1e3 * T:g} ms), median / max of {rounds} calls [ms]; "
+          "'all eig.': every eigenvalue at every point")
+    head = (f"{'arm':12s} {'n':>3s} {'all eig. 1 BLAS thread':>22s} {'all eig. BLAS threads':>22s} "
+            f"{'bound':>15s} {'points computed':>15s} {'substeps old/new':>16s} {'|λ| same bits':>13s}")
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        cell = lambda k, r=r: f"{1e3 * r[k][0]:.2f} / {1e3 * r[k][1]:.2f}"  # noqa: E731
+        counts = f"{r['old_substeps']}/{r['substeps']}"
+        print(f"{r['name']:12s} {r['n']:3d} {cell('exact1'):>22s} {cell('exactN'):>22s} {cell('bound'):>15s} "
+              f"{r['computed']:>15d} {counts:>16s} {r['same']!s:>13s}")
+
+
+def rtf_cell(r: dict, path: str) -> str:
+    """'median [min-max]' of a path's real-time factor, or '-'."""
+    v = r.get(f"rtf_{path}")
+    return f"{v[0]:.1f} [{v[1]:.1f}-{v[2]:.1f}]" if v else "-"
+
+
+def print_cases(rows: list[dict], rounds: int) -> None:
+    print(f"simulate, ideal sensors, median [min-max] of {rounds} interleaved rounds per path; T control period, "
+          "m RK4 steps per sample; RTF = simulated s / wall s\n")
+    head = (f"{'case':16s} {'T [ms]':>6s} {'m':>2s} {'RTF py':>19s} {'RTF compiled':>19s} {'RTF mujoco-py':>19s} "
+            f"{'RTF mujoco native':>19s} {'comp./native':>12s} {'RTF floor':>9s} {'wall/floor':>10s} {'law µs':>7s}")
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        sim_t = float(r["native"].t[-1])
+        vs = r.get("vs_anchor")
+        print(f"{r['name']:16s} {1e3 * r['T']:6.2f} {r['substeps']:2d} {rtf_cell(r, 'py'):>19s} "
+              f"{rtf_cell(r, 'native'):>19s} {rtf_cell(r, 'mujoco'):>19s} {rtf_cell(r, 'anchor'):>19s} "
+              f"{f'{vs[0]:.2f}' if vs else '-':>12s} {sim_t / r['floor']:9.1f} "
+              f"{r['wall_native'][0] / r['floor']:10.2f} {r['law_us']:7.1f}")
+    print(f"\nagreement: |Δx| py-compiled (same bits: 0); MuJoCo from Python open loop and closed loop (same plant: "
+          f"< 1e-6); |Δq1| native MuJoCo anchor - flexarm [rad] (tolerance {ANCHOR_TOLERANCE:.1e} at 1 ms: the "
+          f"actuator PD is continuous, flexarm's law sampled; the ratio of the deviation at T and T/2 ~ 2 says "
+          f"it is the sampling)")
+    head = (f"{'case':16s} {'|Δx| py-comp':>12s} {'|Δx| mj open':>12s} {'|Δx| mj loop':>12s} {'|Δq1| anchor':>12s} "
+            f"{'dev T/(T/2)':>11s} {'within':>6s}")
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        dev = r.get("dev_anchor")
+        print(f"{r['name']:16s} {r['same']:12.1e} {r.get('dx_open', float('nan')):12.1e} "
+              f"{r.get('dx_closed', float('nan')):12.1e} {dev if dev is not None else float('nan'):12.1e} "
+              f"{r.get('dev_ratio', float('nan')):11.2f} {'-' if dev is None else str(dev <= ANCHOR_TOLERANCE):>6s}")
+    print("\nPinocchio floor split (calls x per-call cost):")
+    for r in rows:
+        parts = sorted(r["split"].items(), key=lambda kv: -kv[1][1])
+        print(f"  {r['name']:16s} " + ", ".join(f"{k} {c} x -> {1e3 * s:.2f} ms" for k, (c, s) in parts[:6]))
+
+
+def goal2(rows: list[dict]) -> list[tuple[str, bool]]:
+    """Goal 2 with 10 % slack: compiled flexarm's RTF >= 0.9 x native MuJoCo's on each PD + gravity case
+    (median of the per-round ratios), the anchor within its tolerance."""
+    out = []
+    for r in rows:
+        if "vs_anchor" not in r:
+            continue
+        ratio = r["vs_anchor"][0]
+        out.append((f"{r['name']}: compiled/native MuJoCo {ratio:.2f}", ratio >= 0.9))
+        out.append((f"{r['name']}: |Δq1| anchor {r['dev_anchor']:.1e} <= {ANCHOR_TOLERANCE:.1e}",
+                    r["dev_anchor"] <= ANCHOR_TOLERANCE))
+    return out
+
+
 def main(argv=None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--rounds", type=int, default=5, help="timed runs per case and path (best is kept)")
-    parser.add_argument("--quick", action="store_true", help="PD + gravity cases only, no batch table")
+    parser.add_argument("--rounds", type=int, default=5, help="interleaved timed rounds per case and path")
+    parser.add_argument("--quick", action="store_true",
+                        help="PD + gravity cases only; no set-up, lockstep-batch and law tables")
     parser.add_argument("--check", action="store_true",
-                        help="exit 1 unless, for PD + gravity, compiled/MuJoCo >= 0.9 and wall/floor <= 2.75 "
-                             "(the targets 1.0 and 2.5 with a 10 %% margin for a noisy machine)")
+                        help="exit 1 unless goals 1-3 of the performance issue hold with 10 %% slack: every law "
+                             "<= 1.1 x its goal (bench_laws), compiled RTF >= 0.9 x native MuJoCo's on PD + "
+                             "gravity (scara2, panda), 64 panda rollouts batched on 2 threads >= 0.9 x native "
+                             "mujoco.rollout on 2 threads and >= 0.9 x sequential, idle and with one core loaded")
     args = parser.parse_args(argv)
     try:
         import mujoco  # noqa: F401
@@ -349,43 +640,44 @@ def main(argv=None) -> list[dict]:
     except ImportError:
         with_mujoco = False
         print("mujoco is not installed (pip install -e '.[bench]'): MuJoCo columns left empty\n")
+        if args.check:
+            sys.exit("check: goals 2 and 3 need mujoco")
     # warm-up: builds/loads the compiled step (once per machine) outside the timings
     scara = thesis.scara2()
     simulate(scara, PDGravity(scara, kp=100.0, kv=2.0), cartesian_square(profile="literal"), duration=0.01,
              sample_time=T)
     rows = [run_case(*case, rounds=args.rounds, with_mujoco=with_mujoco) for case in cases(args.quick)]
-    print(f"simulate, ideal sensors, best of {args.rounds} runs per path; T control period, m RK4 steps per sample\n")
-    head = (f"{'case':16s} {'T [ms]':>6s} {'m':>2s} {'RTF py':>7s} {'RTF native':>10s} {'RTF mujoco':>10s} "
-            f"{'RTF floor':>9s} "
-            f"{'native/mj':>9s} {'native/py':>9s} {'wall/floor':>10s} {'law µs':>7s} {'|Δx| py-nat':>11s} "
-            f"{'|Δx| mj open':>12s} {'|Δx| mj loop':>12s}")
-    print(head)
-    print("-" * len(head))
-    for r in rows:
-        sim_t = float(r["native"].t[-1])
-        mj = r.get("rtf_mujoco")
-        print(f"{r['name']:16s} {1e3 * r['T']:6.2f} {r['substeps']:2d} {r['rtf_py']:7.1f} {r['rtf_native']:10.1f} "
-              f"{mj if mj else float('nan'):10.1f} {sim_t / r['floor']:9.1f} "
-              f"{r['rtf_native'] / mj if mj else float('nan'):9.2f} {r['rtf_native'] / r['rtf_py']:9.2f} "
-              f"{r['wall_native'] / r['floor']:10.2f} {r['law_us']:7.1f} {r['same']:11.1e} "
-              f"{r.get('dx_open', float('nan')):12.1e} {r.get('dx_closed', float('nan')):12.1e}")
-    print("\nPinocchio floor split (calls x per-call cost):")
-    for r in rows:
-        parts = sorted(r["split"].items(), key=lambda kv: -kv[1][1])
-        print(f"  {r['name']:16s} " + ", ".join(f"{k} {c} x -> {1e3 * s:.2f} ms" for k, (c, s) in parts[:6]))
-    if args.check:
-        bad = [f"{r['name']}: compiled/MuJoCo {r['rtf_native'] / r['rtf_mujoco']:.2f} < 0.9"
-               for r in rows if "PD+g" in r["name"] and r.get("rtf_mujoco") and r["rtf_native"] / r["rtf_mujoco"] < 0.9]
-        bad += [f"{r['name']}: wall/floor {r['wall_native'] / r['floor']:.2f} > 2.75"
-                for r in rows if "PD+g" in r["name"] and r["wall_native"] / r["floor"] > 2.75]
-        print("\ncheck: " + ("; ".join(bad) if bad else "PD + gravity within the margins"))
-        if bad:
-            sys.exit(1)
-    if not args.quick:  # batched rollouts: 64 in lockstep against 64 sequential runs
+    print_cases(rows, args.rounds)
+    sys.path.insert(0, str(Path(__file__).parent))
+    import bench_batch
+    import bench_laws
+
+    if not args.quick:
+        setup = setup_rows(max(3, args.rounds))
+        print_setup(setup, max(3, args.rounds))
         print()
-        sys.path.insert(0, str(Path(__file__).parent))
-        import bench_batch
-        bench_batch.main(["--rounds", str(max(2, args.rounds // 2))])
+        bench_batch.main(["--rounds", str(max(2, args.rounds // 2)), "--no-goal3"])  # lockstep, 1-2 threads
+    verdicts = []
+    if with_mujoco and (args.check or not args.quick):
+        g3 = bench_batch.goal3(64, max(3, args.rounds // 2))
+        bench_batch.print_goal3(g3)
+        verdicts += g3["verdicts"] + [(f"goal 3 anchor |Δq1| {g3['dev']:.1e} <= {g3['tolerance']:.1e}",
+                                       g3["dev"] <= g3["tolerance"])]
+    if args.check or not args.quick:
+        print()
+        try:
+            bench_laws.main(["--rounds", str(args.rounds), *(["--check"] if args.check else [])])
+            laws_ok = True
+        except SystemExit as exc:  # bench_laws --check: 1 when a law is above its goal (listed above)
+            laws_ok = exc.code in (0, None)
+        verdicts.append(("goal 1: every law within its goal + 10 % (bench_laws)", laws_ok))
+    if args.check:
+        verdicts = [(text, ok) for text, ok in goal2(rows)] + verdicts
+        print("\ncheck (goals 1-3, 10 % slack, one run):")
+        for text, ok in verdicts:
+            print(f"  {'ok   ' if ok else 'FAIL '} {text}")
+        if not all(ok for _, ok in verdicts):
+            sys.exit(1)
     return rows
 
 
