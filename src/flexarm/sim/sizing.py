@@ -20,8 +20,9 @@ Two ways to get |λ|max at one configuration:
   200-link chain sizes its step in about a second instead of minutes (tests/test_numerics.py).
 
 For sizing a run's step (``fastest_mode(..., sample_time=T)``, what :class:`ClosedLoop` calls) neither is
-needed at every configuration: a rigorous upper bound of |λ|max per point (:func:`magnitude_bounds`, two
-symmetric eigenvalue problems of size 2n, below) picks the point to compute (its |λ| by the path above is a
+needed at every configuration: a rigorous upper bound of |λ|max per point (:func:`magnitude_bounds`: one
+Cholesky factor and one symmetric eigenvalue problem of size 2n, below; up to ``BOUND_MAX_JOINTS`` joints)
+picks the point to compute (its |λ| by the path above is a
 lower bound of the maximum), and only the points whose bound could still raise the substep count are
 computed too (:func:`sizing_magnitude`). The substep count is therefore the one of the max over all points,
 always; the reported |λ|max is the max over the points computed (on every arm measured, the point of the
@@ -30,17 +31,21 @@ largest bound is the point of the largest |λ|: the same value bit for bit).
 The bound. For an eigenpair (λ, x) of the quadratic problem (λ² M_f + λ D_f + K_f) x = 0 (the eigenvalues
 of A) put m = x*M_f x > 0, d = x*D_f x, k = x*K_f x (real: M_f, D_f, K_f symmetric, ∂G/∂q a Hessian), so
 m λ² + d λ + k = 0. With L Lᵀ = M_f, K̃ = L⁻¹ K_f L⁻ᵀ, D̃ = L⁻¹ D_f L⁻ᵀ, κ₊ = max(0, λmax(K̃)),
-κ₋ = max(0, -λmin(K̃)), δ = max |λ(D̃)|:
+κ₋ = max(0, -λmin(K̃)), δ >= max |λ(D̃)| (the largest absolute row sum of D̃: D̃ is block diagonal, its
+rotor block diag(Dm/Jm) exactly, so δ is the overdamped rotor pole's own rate where that one matters):
 
 * λ not real: the roots of a real quadratic are conjugate, |λ|² = k/m <= κ₊;
 * λ real: |λ| <= |d|/(2m) + √(d²/(4m²) + max(0, -k/m)) <= δ/2 + √(δ²/4 + κ₋)
   (for k >= 0 both real roots are <= |d|/m <= δ in magnitude),
 
 so |λ|max <= max(√κ₊, δ/2 + √(δ²/4 + κ₋)) (times 1 + ``BOUND_MARGIN`` for the rounding). For a lightly
-damped arm this is the undamped fastest frequency, 1e-6 (panda) to 6e-4 (one link) above |λ|max.
+damped arm this is the undamped fastest frequency, 1e-6 (panda) to 6e-4 (one link) above |λ|max. Set-up
+of the step over the 16 points (benchmarks/bench_perf.py, set-up table): panda 4.7 -> 1.6 ms, a 28-link
+chain 166 -> 15 ms (one point computed instead of 16).
 
-All of it runs with single-threaded BLAS (threadpoolctl, when installed): on a small shared machine a
-multi-threaded OpenBLAS stalled a 28-joint set-up for seconds instead of tens of milliseconds.
+All of it runs with single-threaded BLAS (threadpoolctl): on a small shared machine a multi-threaded
+OpenBLAS stalled a 28-joint set-up for seconds instead of tens of milliseconds (all eigenvalues at 16
+points of that chain: 2.2 s with the BLAS's own threads, 0.17 s with one, measured under load).
 
 The substep count is capped (``MAX_SUBSTEPS``, or ``max_substeps=`` of ``simulate``/``ClosedLoop``): a
 plant whose fastest mode asks more steps per sample than the cap is a :class:`ConfigError` naming the
@@ -223,16 +228,25 @@ def magnitudes(Mf: np.ndarray, Df: np.ndarray, Kf: np.ndarray, method: str = "au
     "largest" or "auto" (exact up to ``EXACT_MODES_MAX_JOINTS`` joints), with single-threaded BLAS."""
     if method not in ("auto", "exact", "largest"):
         raise ConfigError(f"method must be 'auto', 'exact' or 'largest', got {method!r}")
-    n = Mf.shape[1] // 2
     with one_blas_thread():
-        if method == "exact" or (method == "auto" and n <= EXACT_MODES_MAX_JOINTS):
-            return exact_magnitudes(Mf, Df, Kf)
-        return np.array([largest_magnitude(Mf[i], Df[i], Kf[i]) for i in range(len(Mf))])
+        return _magnitudes(Mf, Df, Kf, method)
+
+
+def _magnitudes(Mf: np.ndarray, Df: np.ndarray, Kf: np.ndarray, method: str) -> np.ndarray:
+    """:func:`magnitudes` without the thread limit (the caller holds it)."""
+    if method == "exact" or (method == "auto" and Mf.shape[1] // 2 <= EXACT_MODES_MAX_JOINTS):
+        return exact_magnitudes(Mf, Df, Kf)
+    return np.array([largest_magnitude(Mf[i], Df[i], Kf[i]) for i in range(len(Mf))])
 
 
 #: relative margin on :func:`magnitude_bounds` for the rounding of the Cholesky factor, the congruence and
 #: the symmetric eigenvalues (each ~1e-15 relative; the bound only decides which points are computed)
 BOUND_MARGIN = 1e-8
+
+#: up to this many joints :func:`sizing_magnitude` uses the bound; above, its dense O(n³) eigenvalues cost
+#: more than ARPACK at every point (measured on the chain of tests/test_numerics.py, 16 points: 40 links
+#: 0.07 s against 0.32 s, 100 links 0.30 s against 0.51 s, 140 links 0.77 s against 0.73 s)
+BOUND_MAX_JOINTS = 120
 
 #: above this relative antisymmetric part of K̃ (∂G/∂q is a Hessian: measured ~1e-16) the bound is not
 #: used and every point is computed
@@ -242,8 +256,9 @@ SYMMETRY_TOLERANCE = 1e-10
 def magnitude_bounds(Mf: np.ndarray, Df: np.ndarray, Kf: np.ndarray) -> np.ndarray | None:
     """Upper bounds [1/s] of max |λ| per point (P,) of the stacked (Mf, Df, Kf) (P, 2n, 2n).
 
-    max(√κ₊, δ/2 + √(δ²/4 + κ₋)) · (1 + ``BOUND_MARGIN``) from the symmetric eigenvalues of
-    K̃ = L⁻¹ K_f L⁻ᵀ and D̃ = L⁻¹ D_f L⁻ᵀ, L Lᵀ = M_f (the module docstring proves the bound).
+    max(√κ₊, δ/2 + √(δ²/4 + κ₋)) · (1 + ``BOUND_MARGIN``) from the extreme symmetric eigenvalues of
+    K̃ = L⁻¹ K_f L⁻ᵀ and the largest absolute row sum δ of D̃ = L⁻¹ D_f L⁻ᵀ, L Lᵀ = M_f (the module
+    docstring proves the bound).
 
     Returns
     -------
@@ -265,7 +280,7 @@ def magnitude_bounds(Mf: np.ndarray, Df: np.ndarray, Kf: np.ndarray) -> np.ndarr
     if np.any(np.abs(K - KT).max(axis=(-2, -1)) > SYMMETRY_TOLERANCE * scale):
         return None
     k = np.linalg.eigvalsh(0.5 * (K + KT))
-    d = np.abs(np.linalg.eigvalsh(0.5 * (D + np.swapaxes(D, -1, -2)))).max(axis=-1)
+    d = np.abs(D).sum(axis=-1).max(axis=-1)  # >= max |λ(D̃)| (any induced norm bounds the spectral radius)
     kp, km = np.maximum(k[:, -1], 0.0), np.maximum(-k[:, 0], 0.0)
     return np.maximum(np.sqrt(kp), 0.5 * d + np.sqrt(0.25 * d * d + km)) * (1.0 + BOUND_MARGIN)
 
@@ -284,18 +299,21 @@ def sizing_magnitude(Mf: np.ndarray, Df: np.ndarray, Kf: np.ndarray, sample_time
     bound asks more substeps than that value (:func:`substeps_for`). The result is the max over the points
     computed: <= the max over all points, with the same substep count (a point not computed has
     |λ| <= its bound, which asks no more substeps), and the max itself whenever the point of the largest
-    bound is the point of the largest |λ|. Single-threaded BLAS; without usable bounds every point is
-    computed."""
+    bound is the point of the largest |λ|. Single-threaded BLAS; without usable bounds (or above
+    ``BOUND_MAX_JOINTS`` joints) every point is computed."""
+    if method not in ("auto", "exact", "largest"):
+        raise ConfigError(f"method must be 'auto', 'exact' or 'largest', got {method!r}")
     with one_blas_thread():
-        bounds = magnitude_bounds(Mf, Df, Kf) if len(Mf) > 1 else None
+        usable = len(Mf) > 1 and Mf.shape[1] // 2 <= BOUND_MAX_JOINTS
+        bounds = magnitude_bounds(Mf, Df, Kf) if usable else None
         if bounds is None:
-            return float(magnitudes(Mf, Df, Kf, method=method).max()), len(Mf)
+            return float(_magnitudes(Mf, Df, Kf, method).max()), len(Mf)
         top = int(np.argmax(bounds))
-        lam = float(magnitudes(Mf[top:top + 1], Df[top:top + 1], Kf[top:top + 1], method=method)[0])
+        lam = float(_magnitudes(Mf[top:top + 1], Df[top:top + 1], Kf[top:top + 1], method)[0])
         rest = np.flatnonzero(substeps_for(sample_time, bounds) > substeps_for(sample_time, lam))
         rest = rest[rest != top]
         if len(rest):
-            lam = max(lam, float(magnitudes(Mf[rest], Df[rest], Kf[rest], method=method).max()))
+            lam = max(lam, float(_magnitudes(Mf[rest], Df[rest], Kf[rest], method).max()))
         return lam, 1 + len(rest)
 
 
