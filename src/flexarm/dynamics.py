@@ -462,6 +462,18 @@ class RigidArm:
 
         return gravity
 
+    def rnea_kernel(self) -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+        """The unchecked ``rnea(q, v, a) -> M(q) a + C(q, v) v + G(q)`` [N m] (RNEA, no damping) for laws'
+        hot loops, q the Pinocchio configuration (the angles when ``model.nq == n``). The result is a view
+        of the kernel's own data, overwritten by the next call (copy it to keep it)."""
+        model, data = self.model, self.model.createData()
+        rnea = pin.rnea
+
+        def inverse(q, v, a):
+            return rnea(model, data, q, v, a)
+
+        return inverse
+
     def parameterized(self) -> ParameterizedDynamics:
         """Rigid-body queries of this arm's kinematics with inertial parameters set in place
         (:class:`ParameterizedDynamics`: estimated or base-parameter models, updated every sample)."""

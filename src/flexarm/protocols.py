@@ -45,11 +45,17 @@ Optional hooks (defaults in :class:`Law` / :class:`StateObserver`)
 ``max_sample_time`` : float [s]
     The slowest sample time the object can run at; ``simulate`` refuses a larger ``sample_time``.
     Default None (no limit).
+``compiled() -> CompiledLaw or None`` (law)
+    The law as one of the kernels the simulator's compiled loop runs (:class:`CompiledLaw`): with ideal
+    sensors, no observer and no saturation a whole rollout is then one C call. The Python ``__call__``
+    stays the definition; the kernel computes the same operations in the same order, bit for bit
+    (tested). Default None (the law runs in Python).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -77,6 +83,33 @@ class Observer(Protocol):
 
     def update(self, t: float, y: Measurement, u: np.ndarray) -> Estimate:
         """The estimate at ``t`` from the measurement ``y`` of ``t`` and the torque ``u`` held before it."""
+
+
+@dataclass(frozen=True, eq=False)
+class CompiledLaw:
+    """A law written as one of the simulator's compiled kernels (what :meth:`Law.compiled` returns).
+
+    Attributes
+    ----------
+    kernel : str
+        ``"motor_pd"``: u = g1 (q1d - q2) + g2 (q̇1d - q̇2);
+        ``"pd_gravity"``: u = ((g1 (q1d - q2) + g2 (q̇1d - q̇2)) + g3 G(q1d)) + g4 (∂G/∂q(q1d) q̇1d), the
+        mat-vec summed column by column from the left;
+        ``"computed_torque"``: a = (q̈1d - g2 (v - q̇1d)) - g1 (q - q1d), u = (RNEA(q, v, a) + g3 a) + g4 v.
+        G and RNEA are the plant's own rigid-body model (the law must use the plant's parameters).
+    gains : tuple of four (n,) float arrays
+        g1..g4 of the kernel (unused ones zero).
+    feedback : "motor" or "link"
+        Whether (q, v) of ``computed_torque`` are the motor (q2, q̇2) or the link (q1, q̇1) signals.
+    model : object
+        The model whose rigid-body dynamics the kernel's G / RNEA must equal (the simulator runs the kernel
+        only when it is the plant's own model, else the Python law).
+    """
+
+    kernel: str
+    gains: tuple
+    feedback: str = "motor"
+    model: object = None
 
 
 class Law:
@@ -109,6 +142,10 @@ class Law:
 
     def set_memory(self, z) -> None:
         """Restore the memory returned by :meth:`memory`."""
+
+    def compiled(self) -> CompiledLaw | None:
+        """The law as a compiled kernel of the simulator, or None (run in Python)."""
+        return None
 
 
 class StateObserver:

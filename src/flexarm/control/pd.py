@@ -7,6 +7,7 @@ import numpy as np
 
 from flexarm.control._common import Law, gain
 from flexarm.errors import ConfigError
+from flexarm.protocols import CompiledLaw
 
 
 class MotorPD(Law):
@@ -66,6 +67,14 @@ class MotorPD(Law):
     def __call__(self, t, y, ref):
         return self.kp_link * (ref.q - y.q2) + self.kv_link * (ref.dq - y.v2)
 
+    def compiled(self) -> CompiledLaw | None:
+        """The simulator's ``motor_pd`` kernel with g1 = G K_p, g2 = G K_v (None for a subclass, which may
+        change ``__call__``)."""
+        if type(self) is not MotorPD:
+            return None
+        zero = np.zeros_like(self.kp_link)
+        return CompiledLaw("motor_pd", (self.kp_link, self.kv_link, zero, zero))
+
 
 class PDGravity(Law):
     """PD on the motor with gravity compensation at the desired link position (Tomei 1991):
@@ -83,11 +92,10 @@ class PDGravity(Law):
         self.model = model
         self.kp = gain(kp, model, "kp")
         self.kv = gain(kv, model, "kv", positive=False)
-        # expanded once: u = Kp(q1d - q2) + Kv(q̇1d - q̇2) + (1 + Kp/Ks) G + (Kv/Ks) ∂G/∂q q̇1d, i.e.
-        # u = K z with z = (q1d, q̇1d, q2, q̇2, G, ∂G/∂q q̇1d) and the gain matrix K (n, 6n) below:
-        # one stacked product instead of ten small-array operations per sample
-        blocks = (self.kp, self.kv, -self.kp, -self.kv, 1.0 + self.kp / model.stiffness, self.kv / model.stiffness)
-        self._K = np.hstack([np.diag(b) for b in blocks])
+        # expanded once: u = Kp(q1d - q2) + Kv(q̇1d - q̇2) + (1 + Kp/Ks) G + (Kv/Ks) ∂G/∂q q̇1d; the mat-vec is
+        # summed column by column from the left (a cumulative sum), the order the compiled kernel uses too
+        self._c_g = 1.0 + self.kp / model.stiffness
+        self._c_dg = self.kv / model.stiffness
         arm = model.arm
         self._gravity = arm.gravity_kernel()  # unchecked (G, ∂G/∂q) from one Pinocchio pass
         self._config = None if arm.model.nq == model.n else arm.config  # continuous joints: cos/sin form
@@ -119,7 +127,15 @@ class PDGravity(Law):
         q1d, dq1d = ref.q, ref.dq
         # one Pinocchio pass: the gravity derivatives ∂G/∂q and G itself
         g, dG = self._gravity(q1d if self._config is None else self._config(q1d))
-        return self._K.dot(np.concatenate((q1d, dq1d, y.q2, y.v2, g, dG.dot(dq1d))))
+        dg = np.cumsum(dG * dq1d, axis=1)[:, -1]  # ∂G/∂q q̇1d, summed left to right
+        return ((self.kp * (q1d - y.q2) + self.kv * (dq1d - y.v2)) + self._c_g * g) + self._c_dg * dg
+
+    def compiled(self) -> CompiledLaw | None:
+        """The simulator's ``pd_gravity`` kernel: g1 = K_p, g2 = K_v, g3 = 1 + K_p/K_s, g4 = K_v/K_s, G of this
+        law's model (None for a subclass, which may change ``__call__``)."""
+        if type(self) is not PDGravity:
+            return None
+        return CompiledLaw("pd_gravity", (self.kp, self.kv, self._c_g, self._c_dg), model=self.model)
 
 
 class RigidComputedTorque(Law):
@@ -141,8 +157,11 @@ class RigidComputedTorque(Law):
         self.kp = gain(kp, model, "kp")
         self.kv = gain(kv, model, "kv", positive=False)
         self.measures = frozenset({"q2", "v2"} if feedback == "motor" else {"q1", "v1"})
-        self._Jm = np.diag(model.rotor_inertia)
+        self._Jm = np.array(model.rotor_inertia, dtype=float)
         self._Dsum = model.link_damping + model.motor_damping
+        arm = model.arm
+        self._rnea = arm.rnea_kernel()  # unchecked M a + C v + G in one Pinocchio pass
+        self._config = None if arm.model.nq == model.n else arm.config  # continuous joints: cos/sin form
 
     @classmethod
     def default(cls, model, *, sample_time: float, reference,
@@ -170,6 +189,14 @@ class RigidComputedTorque(Law):
 
     def __call__(self, t, y, ref):
         q, v = (y.q2, y.v2) if self.feedback == "motor" else (y.q1, y.v1)
-        arm = self.model.arm
         a = ref.ddq - self.kv * (v - ref.dq) - self.kp * (q - ref.q)
-        return (arm.M(q) + self._Jm) @ a + arm.nle(q, v) + self._Dsum * v
+        # (M + Jm) a + C v + G = RNEA(q, v, a) + Jm a: one pass, no mass matrix
+        return (self._rnea(q if self._config is None else self._config(q), v, a) + self._Jm * a) + self._Dsum * v
+
+    def compiled(self) -> CompiledLaw | None:
+        """The simulator's ``computed_torque`` kernel: g1 = K_p, g2 = K_v, g3 = Jm, g4 = D + Dm, RNEA of this
+        law's model (None for a subclass, which may change ``__call__``)."""
+        if type(self) is not RigidComputedTorque:
+            return None
+        return CompiledLaw("computed_torque", (self.kp, self.kv, self._Jm, self._Dsum), feedback=self.feedback,
+                           model=self.model)

@@ -32,7 +32,7 @@ from flexarm.errors import ConfigError
 from flexarm.native import enabled  # noqa: F401  (re-exported: FLEXARM_NATIVE=0 disables the step)
 
 SOURCE = Path(__file__).with_name("_plant.cpp")
-ABI_VERSION = 4
+ABI_VERSION = 5
 WHAT = "plant step"
 
 _dp = ctypes.POINTER(ctypes.c_double)
@@ -49,6 +49,8 @@ def _declare(lib) -> None:
     lib.fj_abi_version.restype = i
     lib.fj_create.restype = vp
     lib.fj_create.argtypes = [ctypes.c_char_p, sz, i, vp, vp, vp, vp]
+    lib.fj_clone.argtypes = [vp]
+    lib.fj_clone.restype = vp
     lib.fj_destroy.argtypes = [vp]
     lib.fj_destroy.restype = None
     lib.fj_field.argtypes = [vp, vp, vp, vp]
@@ -67,6 +69,13 @@ def _declare(lib) -> None:
     lib.fj_advance_batch.argtypes = [vp, i, ctypes.c_long, vp, i]
     lib.fj_advance_batch.restype = None
     lib.fj_openmp.restype = i
+    lib.fj_set_law.argtypes = [vp, i, i, vp, vp, vp, vp, vp, vp, vp]
+    lib.fj_set_law.restype = i
+    lp = ctypes.POINTER(ctypes.c_long)
+    lib.fj_run.argtypes = [vp, ctypes.c_long, ctypes.c_long, lp]
+    lib.fj_run.restype = i
+    lib.fj_run_batch.argtypes = [vp, i, ctypes.c_long, ctypes.c_long, vp, vp, i]
+    lib.fj_run_batch.restype = None
 
 
 def library():
@@ -89,16 +98,19 @@ def supports(plant, disturbances=()) -> bool:
 class NativePlant:
     """A compiled twin of one plant (its own Pinocchio Model/Data): RK4 steps and batch kinematics."""
 
-    def __init__(self, plant, lib):
+    def __init__(self, plant, lib, like: NativePlant | None = None):
         self.lib, self.n = lib, plant.n
-        arm = plant.arm
-        self._arrays = [np.ascontiguousarray(a, dtype=float) for a in
-                        (plant.stiffness, plant.link_damping, plant.motor_damping, plant.rotor_inertia)]
-        blob = arm.model.saveToString().encode()
-        handle = lib.fj_create(blob, len(blob), self.n, *(a.ctypes.data for a in self._arrays))
+        if like is not None:  # a copy of a twin of the same plant: no deserialisation (~10x cheaper)
+            handle = lib.fj_clone(like.handle)
+        else:
+            arrays = [np.ascontiguousarray(a, dtype=float) for a in
+                      (plant.stiffness, plant.link_damping, plant.motor_damping, plant.rotor_inertia)]
+            blob = plant.arm.model.saveToString().encode()
+            handle = lib.fj_create(blob, len(blob), self.n, *(a.ctypes.data for a in arrays))
         if not handle:
             raise RuntimeError("the native plant could not load the Pinocchio model")
         self.handle = handle
+        self._law = None
         self._rk4 = lib.fj_rk4
         self._first_bad = lib.fj_first_bad
         self._bound = None
@@ -118,9 +130,37 @@ class NativePlant:
         return functools.partial(self.lib.fj_advance, self.handle)
 
     def unbind(self) -> None:
-        """Forget the run's buffers (the C side keeps no pointer to them)."""
+        """Forget the run's buffers and law (the C side keeps no pointer to them)."""
         self.lib.fj_bind(self.handle, None, None, 0, 0.0, 0, 0.0)
-        self._bound = None
+        self.lib.fj_set_law(self.handle, 0, 0, None, None, None, None, None, None, None)
+        self._bound = self._law = None
+
+    def set_law(self, law, R: dict) -> None:
+        """Bind a compiled law (:class:`flexarm.protocols.CompiledLaw`) and the run's tabulated reference
+        ``R`` ({"q", "dq", "ddq", ...}: (N, n) C-contiguous float64, the rows of the bound run) for
+        :meth:`run`."""
+        n = self.n
+        kind = LAW_KERNELS[law.kernel]
+        gains = [np.ascontiguousarray(g, dtype=float) for g in law.gains]
+        assert len(gains) == 4 and all(g.shape == (n,) for g in gains)
+        refs = [R[key] for key in ("q", "dq", "ddq")]
+        assert all(r.flags.c_contiguous and r.dtype == np.float64 and r.shape[1:] == (n,) for r in refs)
+        qoff = 2 * n if law.feedback == "motor" else 0
+        code = self.lib.fj_set_law(self.handle, kind, qoff, *(g.ctypes.data for g in gains),
+                                   *(r.ctypes.data for r in refs))
+        if code != 0:  # not reached: the kinds and offsets are ours
+            raise ConfigError(f"the compiled loop refused the law kernel {law.kernel!r}")
+        self._law = (gains, refs)  # keep them alive while bound
+
+    def run(self, k0: int, k1: int) -> tuple[int, int]:
+        """Samples k0 <= k < k1 of the bound run with the bound law, in C: U[k] by the law, then
+        ``advance(k)``. Returns (-1, k1) when all went through, else (code, k) of the first failing sample
+        (the codes of ``advance``)."""
+        k_fail = ctypes.c_long(k1)
+        code = self.lib.fj_run(self.handle, int(k0), int(k1), ctypes.byref(k_fail))
+        if code == REFUSED:  # not reached: the kernel binds before it runs
+            raise ConfigError("the compiled loop has no bound run or law")
+        return code, k_fail.value
 
     def __del__(self):
         handle = getattr(self, "handle", None)
@@ -152,6 +192,9 @@ class NativePlant:
         return out
 
 
+#: the compiled law kernels (:class:`flexarm.protocols.CompiledLaw` ``kernel``) and their codes in ``fj_set_law``
+LAW_KERNELS = {"motor_pd": 1, "pd_gravity": 2, "computed_torque": 3}
+
 #: what the compiled step returns when it refuses a substep count or step size (it then steps nothing)
 REFUSED = -2
 #: the largest substep count per call the compiled step takes (``fj_max_substeps``; 64-bit counts, ABI 4)
@@ -172,6 +215,10 @@ def _substeps(m, h) -> tuple[int, float]:
 #: idle compiled twins per plant, reused by the next run on the same plant (loading the serialised
 #: Pinocchio model costs ~0.2 ms for scara2, ~0.5 ms for panda): {plant: (fingerprint, [NativePlant])}
 _idle: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+#: the first twin made of each plant, which later twins copy (while it lives): {plant: (fingerprint, weakref)}
+_first: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def _fingerprint(plant) -> tuple:
@@ -196,9 +243,13 @@ def native_plant(plant, disturbances=()) -> NativePlant | None:
             return entry[1].pop()
         except IndexError:  # another thread took the last one
             pass
+    proto = _first.get(plant)
+    like = proto[1]() if proto is not None and proto[0] == key else None
     try:
-        native = NativePlant(plant, lib)
+        native = NativePlant(plant, lib, like=like)
         native.origin = (weakref.ref(plant), key)
+        if like is None:
+            _first[plant] = (key, weakref.ref(native))
         return native
     except Exception as exc:
         warnings.warn(f"flexarm: native plant step unavailable, using the Python path ({exc})",

@@ -14,6 +14,8 @@
 #include <pinocchio/algorithm/aba.hpp>
 #include <pinocchio/algorithm/frames.hpp>
 #include <pinocchio/algorithm/kinematics.hpp>
+#include <pinocchio/algorithm/rnea.hpp>
+#include <pinocchio/algorithm/rnea-derivatives.hpp>
 #include <pinocchio/serialization.hpp>
 
 namespace {
@@ -26,10 +28,49 @@ struct Plant {
   Vec Ks, D, Dm, invJm, q, v, tau, spring, k1, k2, k3, k4, xs;
   // a run bound by fj_bind: states X (rows, 4n) and torques U (rows, n), row-major, owned by the caller
   double* X = nullptr;
-  const double* U = nullptr;
+  double* U = nullptr;
   long rows = 0;
   double h = 0.0, bound = 0.0;
   std::int64_t m = 0;
+  // a compiled law bound by fj_set_law (kind 0: none) and the reference rows it reads (q1d, dq1d,
+  // ddq1d: (rows, n) each, row-major, owned by the caller)
+  int law = 0, qoff = 0;
+  Vec g1, g2, g3, g4, lq, lv, la, lu, lt;
+  Eigen::MatrixXd dG;
+  pinocchio::Data law_data;
+  const double *Rq = nullptr, *Rdq = nullptr, *Rddq = nullptr;
+
+  // The compiled laws, each the same operations in the same order as its Python __call__ (bit-identical):
+  //  1 MotorPD:      u = kp (q1d - q2) + kv (dq1d - v2)
+  //  2 PDGravity:    u = ((kp (q1d - q2) + kv (dq1d - v2)) + c1 G(q1d)) + c2 (dG/dq(q1d) dq1d),
+  //                  the mat-vec summed column by column, left to right (numpy's cumsum order)
+  //  3 RigidComputedTorque: a = (ddq1d - kv (v - dq1d)) - kp (q - q1d),
+  //                  u = (RNEA(q, v, a) + Jm a) + (D + Dm) v, (q, v) = (q2, v2) or (q1, v1)
+  void control(long k, const double* x, double* u) {
+    const double* q1d = Rq + k * n;
+    const double* dq1d = Rdq + k * n;
+    if (law == 1) {
+      for (int i = 0; i < n; ++i) u[i] = g1[i] * (q1d[i] - x[2 * n + i]) + g2[i] * (dq1d[i] - x[3 * n + i]);
+    } else if (law == 2) {
+      for (int i = 0; i < n; ++i) lq[i] = q1d[i];
+      pinocchio::computeGeneralizedGravityDerivatives(model, law_data, lq, dG);
+      const Vec& G = law_data.g;
+      for (int i = 0; i < n; ++i) lt[i] = dG(i, 0) * dq1d[0];
+      for (int j = 1; j < n; ++j)
+        for (int i = 0; i < n; ++i) lt[i] = lt[i] + dG(i, j) * dq1d[j];
+      for (int i = 0; i < n; ++i)
+        u[i] = ((g1[i] * (q1d[i] - x[2 * n + i]) + g2[i] * (dq1d[i] - x[3 * n + i])) + g3[i] * G[i]) + g4[i] * lt[i];
+    } else {  // law == 3
+      const double* ddq1d = Rddq + k * n;
+      for (int i = 0; i < n; ++i) {
+        lq[i] = x[qoff + i];
+        lv[i] = x[qoff + n + i];
+        la[i] = (ddq1d[i] - g2[i] * (lv[i] - dq1d[i])) - g1[i] * (lq[i] - q1d[i]);
+      }
+      const Vec& tau = pinocchio::rnea(model, law_data, lq, lv, la);
+      for (int i = 0; i < n; ++i) u[i] = (tau[i] + g3[i] * la[i]) + g4[i] * lv[i];
+    }
+  }
 
   void field(const double* x, const double* u, double* dx) {
     for (int i = 0; i < n; ++i) {
@@ -80,7 +121,7 @@ bool valid_steps(double h, std::int64_t m) { return m >= 1 && m <= FJ_MAX_SUBSTE
 
 extern "C" {
 
-int fj_abi_version() { return 4; }
+int fj_abi_version() { return 5; }
 
 std::int64_t fj_max_substeps() { return FJ_MAX_SUBSTEPS; }
 
@@ -105,6 +146,24 @@ void* fj_create(const char* model_str, std::size_t len, int n, const double* Ks,
   }
 }
 
+// A twin of the plant h: a copy of its Model (no deserialisation) with fresh Data and work vectors, the
+// same joint parameters, nothing bound. nullptr on failure.
+void* fj_clone(void* h) {
+  try {
+    const Plant* s = static_cast<const Plant*>(h);
+    Plant* p = new Plant();
+    p->model = s->model;
+    p->data = pinocchio::Data(p->model);
+    p->n = s->n;
+    p->Ks = s->Ks; p->D = s->D; p->Dm = s->Dm; p->invJm = s->invJm;
+    for (Vec* w : {&p->q, &p->v, &p->tau, &p->spring}) w->setZero(p->n);
+    for (Vec* w : {&p->k1, &p->k2, &p->k3, &p->k4, &p->xs}) w->setZero(4 * p->n);
+    return p;
+  } catch (...) {
+    return nullptr;
+  }
+}
+
 void fj_destroy(void* h) { delete static_cast<Plant*>(h); }
 
 void fj_field(void* h, const double* x, const double* u, double* dx) { static_cast<Plant*>(h)->field(x, u, dx); }
@@ -119,10 +178,11 @@ int fj_rk4(void* h, const double* x, const double* u, double step, std::int64_t 
   return first_bad(out, 4 * p->n, bound);
 }
 
-// Bind a run: X (rows, 4n) with X[0] set, U (rows, n) filled by the caller sample by sample. Returns 0,
+// Bind a run: X (rows, 4n) with X[0] set, U (rows, n) filled by the caller sample by sample (or by the
+// bound law, fj_run). Returns 0,
 // or FJ_REFUSED (and binds nothing, so fj_advance steps nothing) when m or the step size is out of range
 // for a non-empty run. rows = 0 unbinds.
-int fj_bind(void* h, double* X, const double* U, long rows, double step, std::int64_t m, double bound) {
+int fj_bind(void* h, double* X, double* U, long rows, double step, std::int64_t m, double bound) {
   Plant* p = static_cast<Plant*>(h);
   if (rows > 0 && !valid_steps(step, m)) {
     p->X = nullptr; p->U = nullptr; p->rows = 0; p->m = 0;
@@ -157,6 +217,52 @@ void fj_advance_batch(void** handles, int count, long k, int* codes, int threads
 #pragma omp parallel for num_threads(threads) schedule(static) if (threads > 1)
 #endif
   for (int b = 0; b < count; ++b) codes[b] = fj_advance(handles[b], k);
+}
+
+// Bind a compiled law (kind 1-3, see Plant::control) with its four gain vectors (n each, unused ones may
+// be null) and the reference rows (rows of the bound run, n each). kind 0 unbinds. Returns 0, or
+// FJ_REFUSED for an unknown kind.
+int fj_set_law(void* h, int kind, int qoff, const double* g1, const double* g2, const double* g3,
+               const double* g4, const double* Rq, const double* Rdq, const double* Rddq) {
+  Plant* p = static_cast<Plant*>(h);
+  const int n = p->n;
+  if (kind < 0 || kind > 3 || (kind == 3 && qoff != 0 && qoff != 2 * n)) return FJ_REFUSED;
+  p->law = kind;
+  p->qoff = qoff;
+  if (kind == 0) { p->Rq = p->Rdq = p->Rddq = nullptr; return 0; }
+  for (auto pair : {std::make_pair(&p->g1, g1), std::make_pair(&p->g2, g2), std::make_pair(&p->g3, g3),
+                    std::make_pair(&p->g4, g4)})
+    *pair.first = pair.second ? Vec(Eigen::Map<const Vec>(pair.second, n)) : Vec(Vec::Zero(n));
+  for (Vec* w : {&p->lq, &p->lv, &p->la, &p->lu, &p->lt}) w->setZero(n);
+  p->dG.setZero(n, n);
+  p->law_data = pinocchio::Data(p->model);
+  p->Rq = Rq; p->Rdq = Rdq; p->Rddq = Rddq;
+  return 0;
+}
+
+// Samples k0 <= k < k1 of the bound run with the bound law: U[k] = law(X[k], reference row k), then
+// fj_advance(k). Returns -1 when all went through, else the code of the first failing sample (as
+// fj_advance) with that sample's index in *k_fail; FJ_REFUSED when no run or no law is bound.
+int fj_run(void* h, long k0, long k1, long* k_fail) {
+  Plant* p = static_cast<Plant*>(h);
+  if (p->X == nullptr || p->law == 0 || k0 < 0 || k1 > p->rows) return FJ_REFUSED;
+  const int n = p->n;
+  for (long k = k0; k < k1; ++k) {
+    p->control(k, p->X + k * 4 * n, p->U + k * n);
+    const int code = fj_advance(h, k);
+    if (code != -1) { *k_fail = k; return code; }
+  }
+  return -1;
+}
+
+// fj_run over several bound runs (whole rollouts over OpenMP threads, dynamic schedule: a thread on a
+// loaded core takes fewer rollouts). Runs with codes[b] != -1 on entry are skipped (already stopped).
+void fj_run_batch(void** handles, int count, long k0, long k1, int* codes, long* k_fail, int threads) {
+#ifdef _OPENMP
+#pragma omp parallel for num_threads(threads) schedule(dynamic, 1) if (threads > 1)
+#endif
+  for (int b = 0; b < count; ++b)
+    if (codes[b] == -1) codes[b] = fj_run(handles[b], k0, k1, k_fail + b);
 }
 
 int fj_openmp() {

@@ -1,11 +1,17 @@
-"""``simulate_batch``: many independent rollouts of one reference, run in lockstep.
+"""``simulate_batch``: many independent rollouts of one reference.
 
 A Monte Carlo study or a gain sweep runs the same reference on many plants (or with many gain sets).
-Run one after the other, every rollout pays the whole per-sample overhead of the loop on its own;
-run in lockstep, the B rollouts share one ReferenceSample per sample, and after the B kernels have
-each taken their sample (:meth:`flexarm.sim.kernel.Kernel.sample`: measurement, law) one C call
-(``fj_advance_batch``) steps all B compiled plants, spread over ``threads`` OpenMP threads. Each
-rollout's arithmetic is exactly that of ``simulate`` (tested bit for bit).
+Two ways, chosen once per batch:
+
+* every law a compiled kernel (:meth:`flexarm.protocols.Law.compiled`: motor PD, PD + gravity, rigid
+  computed torque): whole rollouts run in parallel, one C call (``fj_run_batch``) per stretch of
+  :data:`flexarm.sim.kernel.CHUNK` samples, the rollouts handed to ``threads`` OpenMP threads one at a time
+  (a thread on a loaded core simply takes fewer): no barrier per sample;
+* otherwise in lockstep: the B rollouts share one ReferenceSample per sample, and after the B kernels
+  have each taken their sample (:meth:`flexarm.sim.kernel.Kernel.sample`: measurement, Python law) one C
+  call (``fj_advance_batch``) steps all B compiled plants over the threads.
+
+Each rollout's arithmetic is exactly that of ``simulate`` (tested bit for bit).
 """
 
 from __future__ import annotations
@@ -18,7 +24,7 @@ import numpy as np
 from flexarm.errors import ConfigError
 from flexarm.signals import ReferenceSample
 from flexarm.sim._native import library, release
-from flexarm.sim.kernel import Kernel, sample_grid
+from flexarm.sim.kernel import CHUNK, Kernel, sample_grid
 from flexarm.sim.loop import ClosedLoop
 from flexarm.sim.runner import simulate
 from flexarm.sim.sensors import Sensors
@@ -48,8 +54,9 @@ def simulate_batch(plants, controllers, reference, *, duration: float | None = N
     x0 : (B, 4n), optional
         Initial plant states (default: each plant on the reference at its static equilibrium).
     threads : int
-        OpenMP threads for the plant steps (1: none). On two cores the laws run in Python on one, so a
-        second thread pays off only when the plant step dominates (benchmarks/bench_batch.py measures it).
+        OpenMP threads (1: none). With compiled laws whole rollouts run on them; with Python laws only the
+        plant steps do (the laws run in Python on one core, so a second thread pays off only when the
+        plant step dominates; benchmarks/bench_batch.py measures both).
     group : int
         Rollouts run in lockstep at a time (the groups one after the other, sharing the tabulated
         reference): every sample of a group touches all its models and buffers, and past a few dozen
@@ -94,10 +101,13 @@ def simulate_batch(plants, controllers, reference, *, duration: float | None = N
     kernels = [Kernel(loop, grid, x, runaway=runaway) for loop, x in zip(loops, x0s, strict=True)]
     wall = time.perf_counter()
     done, status, failure = [], [], []
-    for i in range(0, B, int(group)):
-        part = _lockstep(lib, kernels[i:i + group], grid.rows(), int(threads))
-        for acc, got in zip((done, status, failure), part, strict=True):
-            acc.extend(got)
+    if all(kernel.compiled is not None for kernel in kernels):
+        done, status, failure = _parallel(lib, kernels, int(threads))
+    else:
+        for i in range(0, B, int(group)):
+            part = _lockstep(lib, kernels[i:i + group], grid.rows(), int(threads))
+            for acc, got in zip((done, status, failure), part, strict=True):
+                acc.extend(got)
     results = []
     for b, kernel in enumerate(kernels):
         result, message = kernel.result(done[b], status[b], failure[b], wall)
@@ -108,6 +118,33 @@ def simulate_batch(plants, controllers, reference, *, duration: float | None = N
     for result in results:
         result.meta["wall_time"] = wall
     return results
+
+
+def _parallel(lib, kernels, threads: int):
+    """Whole rollouts with compiled laws over the threads (``fj_run_batch``), in stretches of
+    :data:`~flexarm.sim.kernel.CHUNK` samples (Ctrl-C acts between them); returns per rollout (samples done,
+    status, failure) as :meth:`~flexarm.sim.kernel.Kernel.run`."""
+    B, N = len(kernels), kernels[0].grid.N
+    done, status, failure = [N] * B, ["ok"] * B, [None] * B
+    handles = (ctypes.c_void_p * B)(*(kernel.loop.native.handle for kernel in kernels))
+    codes = np.full(B, -1, dtype=np.intc)
+    k_fail = np.zeros(B, dtype=np.int_)  # C long
+    k0 = 0
+    try:
+        while k0 < N and np.any(codes == -1):
+            k1 = min(k0 + CHUNK, N)
+            lib.fj_run_batch(handles, B, k0, k1, codes.ctypes.data, k_fail.ctypes.data, threads)
+            k0 = k1
+    except KeyboardInterrupt:  # Ctrl-C between two stretches: keep what finished
+        for b in range(B):
+            if codes[b] == -1:
+                done[b], status[b] = kernels[b].buffers.samples_done(), "interrupted"
+        codes[:] = np.where(codes == -1, -3, codes)
+    for b, kernel in enumerate(kernels):
+        if codes[b] >= 0:
+            k = int(k_fail[b])
+            done[b], status[b], failure[b] = k + 1, "diverged", kernel.failure(int(codes[b]), k)
+    return done, status, failure
 
 
 def _lockstep(lib, kernels, ref_rows, threads: int):

@@ -21,6 +21,7 @@ same :class:`~flexarm.sim.loop.ClosedLoop` one period at a time (:meth:`ClosedLo
 
 from __future__ import annotations
 
+import functools
 import time
 import warnings
 from dataclasses import dataclass
@@ -185,6 +186,26 @@ class Recorder:
 
 
 # ----------------------------------------------------------------------------- the kernel
+def compiled_law(loop):
+    """The law of ``loop`` as a compiled kernel the compiled plant runs with it (one C call per stretch of
+    samples), or None: it needs the fast path (:func:`fast_path`), the compiled plant step, a law that offers
+    a kernel (:meth:`flexarm.protocols.Law.compiled`) and logs nothing, and, for a kernel with rigid-body
+    terms, the law's model being the plant's own (the kernel evaluates the plant's Pinocchio model)."""
+    if loop.native is None or not fast_path(loop) or logs_internals(loop.controller):
+        return None
+    offer = getattr(loop.controller, "compiled", None)
+    law = offer() if callable(offer) else None
+    if law is None:
+        return None
+    if law.model is not None and getattr(getattr(law.model, "arm", None), "model", None) is not loop.plant.arm.model:
+        return None
+    return law
+
+
+#: samples per compiled call of a whole-rollout run (between them: the progress bar and Ctrl-C)
+CHUNK = 1000
+
+
 def fast_path(loop) -> bool:
     """Whether sample k of ``loop`` is the law alone on the state row: ideal sensors (the chain would
     hand over the plant's own values), no observer, no saturation."""
@@ -217,7 +238,6 @@ class Kernel:
         self.bar = _progress(grid.N) if progress else None
         n = loop.n
         self._ideal = loop.chain.ideal
-        self._cols = b.signal_rows(loop.needed)
         self._need_a2 = "a2" in loop.needed
         self._v2 = slice(3 * n, 4 * n)
         self._logs = logs_internals(loop.controller) or loop.observer is not None
@@ -230,6 +250,16 @@ class Kernel:
             self.advance = loop.native.bind(self.X, self.U, loop.T / loop.substeps, loop.substeps, runaway)
         else:
             self.advance = self._advance_python
+        #: the law as a compiled kernel (None: the Python law every sample); bound with the reference
+        self.compiled = compiled_law(loop)
+        if self.compiled is not None:
+            loop.native.set_law(self.compiled, grid.R)
+
+    @functools.cached_property
+    def _cols(self) -> list:
+        """The read-only row views of X that ideal sensors hand over (made on first use: a run with a
+        compiled law never needs them)."""
+        return self.buffers.signal_rows(self.loop.needed)
 
     # --- per sample
     def measure(self, k: int) -> dict:
@@ -295,10 +325,18 @@ class Kernel:
         return native_failure(code, k, self.grid.T, self.loop.n, self.loop.ctl_name)
 
     # --- a whole run
+    def run_compiled(self, k0: int, k1: int) -> tuple[int, int]:
+        """Samples k0 <= k < k1 with the compiled law in the compiled loop (:meth:`NativePlant.run`):
+        (-1, k1), or (code, k) of the first failing sample."""
+        return self.loop.native.run(k0, k1)
+
     def run(self) -> tuple[int, str, tuple | None]:
         """All samples, or up to the first divergence; returns (samples done, status, failure). Ctrl-C keeps
         the samples that finished (status "interrupted"); an exception of the law, observer or sensor chain
-        propagates (:meth:`stopped_by` says what was done)."""
+        propagates (:meth:`stopped_by` says what was done). With a compiled law the samples run in C, in
+        stretches of :data:`CHUNK` (the bar and Ctrl-C act between them)."""
+        if self.compiled is not None:
+            return self._run_compiled()
         sample, advance, bar = self.sample, self.advance, self.bar
         new_sample = tuple.__new__
         try:
@@ -315,6 +353,25 @@ class Kernel:
             if bar is not None:
                 bar.close()
         return self.grid.N, "ok", None
+
+    def _run_compiled(self) -> tuple[int, str, tuple | None]:
+        N, bar = self.grid.N, self.bar
+        k0 = 0
+        try:
+            while k0 < N:
+                k1 = min(k0 + CHUNK, N)
+                code, k = self.run_compiled(k0, k1)
+                if code != -1:
+                    return k + 1, "diverged", self.failure(code, k)
+                if bar is not None:
+                    bar.update(k1 - k0)
+                k0 = k1
+        except KeyboardInterrupt:  # Ctrl-C between two stretches: keep what finished
+            return self.buffers.samples_done(), "interrupted", None
+        finally:
+            if bar is not None:
+                bar.close()
+        return N, "ok", None
 
     def stopped_by(self, exc: Exception) -> tuple[int, str, tuple | None]:
         """(samples done, status, failure) after the law, observer or sensor chain raised ``exc``.
