@@ -30,6 +30,7 @@ browser:
 
 test: $(STAMP) browser
 	$(VENV)/bin/ruff check src tests benchmarks
+	$(VENV)/bin/flexarm compile --jobs 2 || echo "warning: a compiled kernel could not be built; its Python path is used"
 	$(PY) -m pytest -q; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
 
 # The Sphinx site into docs/_build/html, offline, warnings as errors (API stubs generated into docs/api); the

@@ -283,7 +283,8 @@ def test_the_compile_says_what_it_builds_and_where_it_caches(monkeypatch, tmp_pa
     lines = capsys.readouterr().err.splitlines()
     assert len(calls) == 1 and path.parent.parent == tmp_path / "native"
     assert len(lines) == 2
-    assert lines[0].startswith("flexarm: compiling the plant step (once, ~2 min: _plant.cpp") and lines[0].endswith(str(path))
+    assert lines[0].startswith("flexarm: compiling the plant step (once, ~2 min: _plant.cpp")
+    assert lines[0].endswith(str(path))
     assert "_plant.cpp with g++" in lines[0]
     assert lines[1].startswith("flexarm: plant step compiled in ") and lines[1].endswith(f"cached in {path.parent}")
     assert _native.build() == path and capsys.readouterr().err == "" and len(calls) == 1
@@ -316,3 +317,38 @@ def test_the_compile_says_when_it_fails_and_when_it_waits(monkeypatch, tmp_path,
     worker.join(10)
     assert done == [target_dir / "_plant.so"]
     assert "flexarm: plant step compiled in" in capsys.readouterr().err
+
+
+def test_build_all_builds_every_registered_kernel_and_reports_a_failure(monkeypatch, tmp_path, capsys):
+    """`flexarm compile` (make test runs it first): every registered kernel is built, two compilers at a time;
+    one that fails is a line on stderr and exit status 1, the others are still built."""
+    import importlib
+
+    from flexarm.cli import main
+
+    for module in ("flexarm.sim._native", "flexarm.observers._native", "flexarm.control._native_laws"):
+        importlib.import_module(module)  # registered before KERNELS is swapped: nothing real is built here
+    good, bad = tmp_path / "good.cpp", tmp_path / "bad.cpp"
+    good.write_text("// fake kernel")
+    bad.write_text("// fake kernel that fails")
+    monkeypatch.setattr(native, "KERNELS", {})
+    monkeypatch.setitem(native.KERNELS, good, (1, "good kernel"))
+    monkeypatch.setitem(native.KERNELS, bad, (1, "bad kernel"))
+    monkeypatch.setenv("FLEXARM_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("CXX", "/opt/fake/bin/g++")
+
+    def run(cmd, **kwargs):
+        if "bad.cpp" in " ".join(cmd):
+            return subprocess.CompletedProcess(cmd, 1, "", "error: fake")
+        Path(cmd[cmd.index("-o") + 1]).write_bytes(b"not really a library")
+        return subprocess.CompletedProcess(cmd, 0, "", "")
+
+    monkeypatch.setattr(native.subprocess, "run", run)
+    monkeypatch.setattr(native, "command", lambda source, out, openmp=True, where=None:
+                        ["/opt/fake/bin/g++", str(source), "-o", str(out)])
+    monkeypatch.setattr(native, "prefix", lambda: tmp_path)
+    assert main(["compile", "--jobs", "2"]) == 1
+    out, err = capsys.readouterr()
+    assert f"flexarm: good kernel: {native.cache_dir()}" in out and out.rstrip().endswith("good.so")
+    assert "flexarm: bad kernel: not built (RuntimeError: compiling bad.cpp failed: error: fake)" in err
+    assert "compiling the good kernel (once" in err and "compiling the bad kernel failed after" in err

@@ -611,6 +611,28 @@ exit status: 0 every run ok, 1 a run diverged or failed, 2 a usage or configurat
   stderr; --debug shows the traceback), 130 interrupted (Ctrl-C: what finished is kept and written)."""
 
 
+def cmd_compile(args) -> int:
+    """``flexarm compile``: build every compiled kernel of the package into the cache (``flexarm.native``)
+    and print one line per kernel; exit 1 when one could not be built (its Python path is then used)."""
+    import importlib
+
+    from flexarm import native
+
+    for module in ("flexarm.sim._native", "flexarm.observers._native", "flexarm.control._native_laws"):
+        importlib.import_module(module)  # each registers its kernel
+    if not native.enabled():
+        print("flexarm: FLEXARM_NATIVE=0: the compiled kernels are disabled, nothing to compile")
+        return 0
+    failed = 0
+    for what, path, error in native.build_all(jobs=args.jobs):
+        if path is None:
+            failed += 1
+            print(f"flexarm: {what}: not built ({error}); the Python path will be used", file=sys.stderr)
+        else:
+            print(f"flexarm: {what}: {path}")
+    return 1 if failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="flexarm", description="Motion control of robot arms with flexible joints.")
     p.add_argument("--debug", action="store_true", help="show the traceback of an error")
@@ -674,6 +696,10 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--out", default="runs/sweep", type=out_folder)
     w.add_argument("--json", action="store_true")
     w.set_defaults(func=cmd_sweep)
+    c = sub.add_parser("compile", parents=[debug],
+                       help="compile the C++ kernels now (plant step, observers, laws; otherwise on first use)")
+    c.add_argument("--jobs", type=positive_int, default=2, help="compilers at a time (default 2)")
+    c.set_defaults(func=cmd_compile)
     for name, fn, text in (("scenarios", cmd_scenarios, "list the scenarios"),
                            ("robots", cmd_robots, "list the named robots with their DOF"),
                            ("controllers", cmd_controllers, "list the control laws")):

@@ -43,9 +43,38 @@ FLAGS = ["-O3", "-DNDEBUG", "-shared", "-fPIC", "-std=c++17", "-ffp-contract=off
 #: for kernels that spread work over threads; dropped when the compiler lacks it
 OPENMP = ["-fopenmp"]
 
+#: every compiled kernel of the package, registered by its bindings module: {source: (abi, what)}
+KERNELS: dict[Path, tuple[int, str]] = {}
+
 _loaded: dict[Path, object] = {}   # source -> the loaded CDLL, or False once it is known to be unavailable
 _why: dict[Path, str] = {}
 _warned: set[Path] = set()
+
+
+def register(source: Path, *, abi: int, what: str) -> Path:
+    """Declare a compiled kernel (called once by its bindings module at import) so that
+    :func:`build_all` builds it ahead of use; returns ``source`` as a Path."""
+    source = Path(source)
+    KERNELS[source] = (int(abi), str(what))
+    return source
+
+
+def build_all(jobs: int = 2, verbose: bool = True) -> list[tuple[str, Path | None, str | None]]:
+    """Build every registered kernel that is not cached yet, ``jobs`` compilers at a time (each build says
+    on stderr what it builds; a cached one says nothing). Returns (what, library path or None, error or
+    None) per kernel, in registration order: a kernel that cannot be built is reported, not raised (its
+    callers then run the Python path, with one warning)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def one(item):
+        source, (abi, what) = item
+        try:
+            return what, build(source, abi=abi, what=what, verbose=verbose), None
+        except Exception as exc:  # reported to the caller
+            return what, None, f"{type(exc).__name__}: {' '.join(str(exc).split())[:300]}"
+
+    with ThreadPoolExecutor(max_workers=max(1, int(jobs))) as pool:  # the compilers are subprocesses
+        return list(pool.map(one, list(KERNELS.items())))
 
 
 def enabled() -> bool:

@@ -29,11 +29,11 @@ import numpy as np
 
 from flexarm import native
 from flexarm.errors import ConfigError
-from flexarm.native import enabled  # noqa: F401  (re-exported: FLEXARM_NATIVE=0 disables the step)
+from flexarm.native import enabled  # re-exported: FLEXARM_NATIVE=0 disables the step
 
-SOURCE = Path(__file__).with_name("_plant.cpp")
 ABI_VERSION = 5
 WHAT = "plant step"
+SOURCE = native.register(Path(__file__).with_name("_plant.cpp"), abi=ABI_VERSION, what=WHAT)
 
 _dp = ctypes.POINTER(ctypes.c_double)
 
