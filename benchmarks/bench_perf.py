@@ -26,7 +26,8 @@ Columns:
     call alone (model compile, control tabulation and thread pool outside it: the strictest anchor). Its
     PD acts continuously where flexarm's law is sampled and held, so the responses differ by the
     sampling: ``|Δq1| anchor`` must be within :data:`ANCHOR_TOLERANCE`, and its ratio at T and T/2 is ~2
-    (first order in T: the sampling, not a model difference);
+    (first order in T: the sampling, not a model difference); ``anchor ff tab. ms`` is the tabulation
+    of its control sequence by the law (Python, not in the timing);
   * comp./native: median over the rounds of (native MuJoCo wall / compiled flexarm wall), goal 2;
   * floor: the Pinocchio-call floor of the flexarm run: every Pinocchio call the run makes (counted by
     wrapping the ``pinocchio`` functions for one run; the compiled step's ABA and end-point kinematics
@@ -369,7 +370,10 @@ class NativeAnchor:
                        for p, law in zip(plants, laws, strict=True)]
         self.datas = [mujoco.MjData(self.models[0]) for _ in range(max(1, nthread))]
         self.N = round(ref.duration / T) + 1
+        start = time.perf_counter()
         ff = np.array([feedforward(law, ref, self.N, T) for law in laws])  # (B, N, n)
+        #: wall time [s] of tabulating the feed-forward (outside the timed rollout; reported beside it)
+        self.ff_wall = time.perf_counter() - start
         self.control = np.repeat(ff[:, :-1], substeps, axis=1)  # (B, (N-1) m, n): held over each sample
         x0 = np.atleast_2d(x0)
         spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -487,6 +491,7 @@ def run_case(name, plant, make_law, ref, T: float, rounds: int, with_mujoco: boo
             row[f"wall_{path}"] = spread(w)
             row[f"rtf_{path}"] = spread([sim_t / x for x in w])
     if anchor is not None:
+        row["ff_ms"] = 1e3 * anchor.ff_wall
         row["dev_anchor"] = link_deviation(anchor.states()[0], res)
         anchor.close()
         row["dev_anchor_T"], row["dev_ratio"] = anchor_deviation(plant, make_law, ref, T)
@@ -595,14 +600,15 @@ def print_cases(rows: list[dict], rounds: int) -> None:
           f"actuator PD is continuous, flexarm's law sampled; the ratio of the deviation at T and T/2 ~ 2 says "
           f"it is the sampling)")
     head = (f"{'case':16s} {'|Δx| py-comp':>12s} {'|Δx| mj open':>12s} {'|Δx| mj loop':>12s} {'|Δq1| anchor':>12s} "
-            f"{'dev T/(T/2)':>11s} {'within':>6s}")
+            f"{'dev T/(T/2)':>11s} {'within':>6s} {'anchor ff tab. ms':>17s}")
     print(head)
     print("-" * len(head))
     for r in rows:
         dev = r.get("dev_anchor")
         print(f"{r['name']:16s} {r['same']:12.1e} {r.get('dx_open', float('nan')):12.1e} "
               f"{r.get('dx_closed', float('nan')):12.1e} {dev if dev is not None else float('nan'):12.1e} "
-              f"{r.get('dev_ratio', float('nan')):11.2f} {'-' if dev is None else str(dev <= ANCHOR_TOLERANCE):>6s}")
+              f"{r.get('dev_ratio', float('nan')):11.2f} {'-' if dev is None else str(dev <= ANCHOR_TOLERANCE):>6s} "
+              f"{r.get('ff_ms', float('nan')):17.1f}")
     print("\nPinocchio floor split (calls x per-call cost):")
     for r in rows:
         parts = sorted(r["split"].items(), key=lambda kv: -kv[1][1])
