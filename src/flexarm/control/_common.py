@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flexarm.control import _native_laws
 from flexarm.errors import ConfigError
 from flexarm.protocols import Law
 from flexarm.signals import ReferenceSample
@@ -37,6 +38,9 @@ def gain(value, model, name: str, *, positive: bool = True) -> np.ndarray:
     return per_joint(value, model.n, name, model.arm.joint_names, positive=positive)
 
 
+_UNDECIDED = object()
+
+
 class LinkMotorLaw(Law):
     """Set-up shared by the laws of chapters 3-4, which measure links and motors and use
     e = q_d - q, q̇r = q̇d + Λe, s = q̇r - q̇ with one Λ for links and motors (3.2.2)/(4.2.3).
@@ -59,6 +63,24 @@ class LinkMotorLaw(Law):
         self.jet_model = model if jet_model is None else jet_model
         self.truth = model if truth is None else truth
         self.t_prev: float | None = None
+
+    def _kernel(self):
+        """The compiled analytic step (:mod:`flexarm.control._native_laws`) or None for the Python path (the
+        digital mode, ``native=False``, ``FLEXARM_NATIVE=0``, no library, continuous joints); decided once per
+        law object after each ``reset`` (copies share it, pickles leave it behind)."""
+        k = self.__dict__.get("_compiled", _UNDECIDED)
+        if k is _UNDECIDED:
+            k = None
+            if getattr(self, "native", False) and self.mode == "analytic":
+                k = _native_laws.kernel(self.model, self.jet_model)
+            self._compiled = k
+        return k
+
+    def __getstate__(self):
+        """Pickles leave the compiled kernel behind (the unpickled law finds its own when it runs)."""
+        state = self.__dict__.copy()
+        state.pop("_compiled", None)
+        return state
 
     def _check_time(self, t: float) -> None:
         """The law integrates its own states at ``sample_time``: refuse to be called at another rate."""
@@ -123,6 +145,35 @@ def derivatives_along(fn, q1, v1, a1, j1, h: float = 1e-4) -> tuple[np.ndarray, 
 
     f0, fp, fm = at(0.0), at(h), at(-h)
     return f0, (fp - fm) / (2 * h), (fp - 2 * f0 + fm) / h**2
+
+
+def shift(ref: ReferenceSample, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(q1d, q̇1d, q̈1d) at t + dt [rad, rad/s, rad/s²], each (n,), by the 4th-order Taylor expansion of
+    :meth:`ReferenceSample.shifted` summed term by term, left to right (the order the compiled law kernels
+    use; ``shifted`` multiplies by a matrix, whose summation order is BLAS's). ``dt == 0`` returns the rows."""
+    if dt == 0.0:
+        return ref.q, ref.dq, ref.ddq
+    c1, c2, c3, c4 = dt, dt**2 / 2, dt**3 / 6, dt**4 / 24
+    return (((ref.q + c1 * ref.dq) + c2 * ref.ddq) + c3 * ref.d3q) + c4 * ref.d4q, \
+        ((ref.dq + c1 * ref.ddq) + c2 * ref.d3q) + c3 * ref.d4q, \
+        (ref.ddq + c1 * ref.d3q) + c2 * ref.d4q
+
+
+def dot_rows(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``A @ x`` (A (m, k), x (k,) -> (m,)) with each row summed left to right (a cumulative sum), the order
+    the compiled law kernels use, so that both round alike (BLAS's order is its own)."""
+    return np.cumsum(A * x, axis=1)[:, -1]
+
+
+def dot_cols(A: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``A.T @ x`` (A (m, k), x (m,) -> (k,)) with each column summed top to bottom (a cumulative sum), the
+    order the compiled law kernels use."""
+    return np.cumsum(A * x[:, None], axis=0)[-1]
+
+
+def vdot(a: np.ndarray, b: np.ndarray) -> float:
+    """``a @ b`` (both (k,)) summed left to right (a cumulative sum), the order the compiled law kernels use."""
+    return float(np.cumsum(a * b)[-1])
 
 
 class BackwardDifference:

@@ -56,6 +56,7 @@ q̈1 and q⃛1 are functions of the *unknown* parameters: the analytic law is ex
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 
 import numpy as np
@@ -65,7 +66,11 @@ from flexarm.control._common import (
     LinkMotorLaw,
     derivatives_along,
     desired_motor_trajectory,
+    dot_cols,
+    dot_rows,
     link_jet,
+    shift,
+    vdot,
 )
 from flexarm.errors import ConfigError
 
@@ -148,6 +153,10 @@ class AdaptiveController(LinkMotorLaw):
         ``V`` is evaluated with ``model`` in place of the plant and without the e_p term.
     ks_floor : float
         K̂s is projected onto [ks_floor K̂s(0), ∞), 0 < ks_floor < 1.
+    native : bool
+        Run the analytic mode's step compiled (:mod:`flexarm.control._native_laws`, bitwise the same
+        results) when the kernel is available; False forces the Python path (the reference), as does
+        ``FLEXARM_NATIVE=0``.
 
     Notes
     -----
@@ -158,7 +167,8 @@ class AdaptiveController(LinkMotorLaw):
     def __init__(self, model, *, sample_time: float, lam=10.0, kd1=40.0, kd2=40.0,
                  unknown=("stiffness", "link"), adaptation_gain=0.0, initial_estimate=None,
                  lambda1: float | None = None, lambda2: float = 0.0, derivatives: str = "digital",
-                 jet_model=None, truth=None, ks_floor: float = 0.05):
+                 jet_model=None, truth=None, ks_floor: float = 0.05, native: bool = True):
+        self.native = bool(native)
         self._setup(model, sample_time=sample_time, lam=lam, kd1=kd1, kd2=kd2, derivatives=derivatives,
                     jet_model=jet_model, truth=truth)
         if lambda1 is not None:
@@ -253,6 +263,7 @@ class AdaptiveController(LinkMotorLaw):
 
     # ------------------------------------------------------------------ protocol
     def reset(self, t0, y, ref) -> None:
+        self.__dict__.pop("_compiled", None)  # the compiled step is decided again (native, FLEXARM_NATIVE)
         self.t0 = float(t0)
         self.t_prev: float | None = None
         self.p_hat = self.p_init.copy()
@@ -278,17 +289,28 @@ class AdaptiveController(LinkMotorLaw):
         return self._log
 
     # ------------------------------------------------------------------ pieces
+    def _eps_den(self, t: float) -> float:
+        """λ1 e^(-λ2 (t - t0)) of ε(s2, t) (3.3.2), or -1 when the ε term is off."""
+        if self.lambda1 is None:
+            return -1.0
+        return float(self.lambda1 * np.exp(-self.lambda2 * (t - self.t0)))
+
     def _eps_term(self, t: float, s1, s2) -> np.ndarray:
+        """ε(s2, t)(s1ᵀK_D1 s1) of (3.3.2): ‖s2‖ and s1ᵀK_D1 s1 summed in order (as the compiled step)."""
         if self.lambda1 is None:
             return np.zeros_like(s2)
-        return s2 / (np.linalg.norm(s2) + self.lambda1 * np.exp(-self.lambda2 * (t - self.t0))) \
-            * float(s1 @ (self.kd1 * s1))
+        norm = math.sqrt(float(np.cumsum(s2 * s2)[-1]))
+        return s2 / (norm + self._eps_den(t)) * float(np.cumsum(s1 * (self.kd1 * s1))[-1])
 
     def _link_terms(self, ref, q1, v1):
         """(Ỹ_d1 (n, r1), s1) at (ref, q1, v1): Ỹ_d1 = [Y_b(q1, q̇1, q̈r1, q̇r1) | diag(q̇r1)]."""
-        vr1 = ref.dq + self.lam * (ref.q - q1)
-        ar1 = ref.ddq + self.lam * (ref.dq - v1)
+        return self._link_terms_rows(ref.q, ref.dq, ref.ddq, q1, v1)
+
+    def _link_terms_rows(self, rq, rdq, rddq, q1, v1):
+        vr1 = rdq + self.lam * (rq - q1)
+        ar1 = rddq + self.lam * (rdq - v1)
         return self.model.link_regressor(q1, v1, ar1, vr1), vr1 - v1
+
 
     # ------------------------------------------------------------------ the law
     def __call__(self, t, y, ref):
@@ -296,6 +318,22 @@ class AdaptiveController(LinkMotorLaw):
         n, lam = self.model.n, self.lam
         q1, v1, q2, v2 = y.q1, y.v1, y.q2, y.v2
         p = self.p_hat
+        if (kernel := self._kernel()) is not None:  # the analytic step compiled (same operations, same order)
+            jmod, plant = self.jet_model, self.truth
+            own = plant.link_arm(t) is self.model.arm  # V_s, V_e from the kernel's M(q1) (same model)
+            np.concatenate((q1, v1, q2, v2, ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q, p, self.gain_full, lam,
+                            self.kd1, self.kd2, jmod.stiffness, jmod.link_damping, plant.rotor_inertia,
+                            plant.stiffness, self.ks_min, (self.T, 1.0 if own else 0.0)),
+                           out=kernel.inputs("adaptive"))
+            out = kernel.adaptive(self._eps_den(t))
+            q2d, dq2d, ddq2d, s1, s2 = out[n:2 * n], out[2 * n:3 * n], out[3 * n:4 * n], out[4 * n:5 * n], \
+                out[5 * n:6 * n]
+            end = 6 * n + p.size + n * kernel.r1
+            self._log = self._lyapunov(t, q1, q2, ref.q, q2d, s1, s2, parts=(out[-2], out[-1]) if own else None)
+            self._log.update(P_hat=p[self.unk].copy(), Ks_hat=p[self.i_ks].copy(), q2d=q2d, dq2d=dq2d, ddq2d=ddq2d,
+                             s1=s1, s2=s2)
+            self.p_hat = out[end:end + p.size]  # P̂ + T Γ rate, K̂s projected
+            return out[:n]
         ks, pl = p[self.i_ks], p[self.i_link]
         jm, dm = p[self.i_motor][:n], p[self.i_motor][n:]
         gk, gl = self.gain_full[self.i_ks], self.gain_full[self.i_link]
@@ -309,23 +347,24 @@ class AdaptiveController(LinkMotorLaw):
             s2 = dq2d + lam * (q2d - q2) - v2
             E = self._eps_term(t, s1, s2)
         else:
+            # the sums in the order of the compiled step (dot_rows, dot_cols; the reference shifted by shift)
             jmod = self.jet_model
             a1, j1 = link_jet(jmod, q1, v1, q2, v2)
             r1 = pl.size
 
             def fn(dt, q1t, v1t):
-                Yt, s1t = self._link_terms(ref.shifted(dt), q1t, v1t)
+                Yt, s1t = self._link_terms_rows(*shift(ref, dt), q1t, v1t)
                 return np.concatenate([Yt.ravel(), s1t])
 
             F, dF, ddF = derivatives_along(fn, q1, v1, a1, j1)
             Y_size = n * r1
             Y, dY, ddY = (f[:Y_size].reshape(n, r1) for f in (F, dF, ddF))
             s1, ds1, dds1 = F[Y_size:], dF[Y_size:], ddF[Y_size:]
-            dpl = gl * (Y.T @ s1)
-            ddpl = gl * (dY.T @ s1 + Y.T @ ds1)
-            tau = Y @ pl + self.kd1 * s1
-            dtau = dY @ pl + Y @ dpl + self.kd1 * ds1
-            ddtau = ddY @ pl + 2 * dY @ dpl + Y @ ddpl + self.kd1 * dds1
+            dpl = gl * dot_cols(Y, s1)
+            ddpl = gl * (dot_cols(dY, s1) + dot_cols(Y, ds1))
+            tau = dot_rows(Y, pl) + self.kd1 * s1
+            dtau = dot_rows(dY, pl) + dot_rows(Y, dpl) + self.kd1 * ds1
+            ddtau = dot_rows(ddY, pl) + dot_rows(2 * dY, dpl) + dot_rows(Y, ddpl) + self.kd1 * dds1
             w = tau / ks
             sigma = s1 - ref.dq - lam * (ref.q + w - q2) + v2        # s1 - s2 = sigma - ẇ
             dw = (dtau + gk * w**2 * sigma) / (ks + gk * w**2)
@@ -344,7 +383,7 @@ class AdaptiveController(LinkMotorLaw):
         # Y_dᵀ s of (3.2.3), stacked [stiffness | link | motor]
         # (elementwise forms of stiffness_regressor(q1d, q2d)ᵀ(s1 - s2) and motor_regressor(vr2, ar2)ᵀ s2;
         # tests check the stack against FlexibleJointArm.mixed_regressor via desired_regressor())
-        rate = np.concatenate([(ref.q - q2d) * (s1 - s2), Y.T @ s1, ar2 * s2, vr2 * s2])
+        rate = np.concatenate([(ref.q - q2d) * (s1 - s2), dot_cols(Y, s1), ar2 * s2, vr2 * s2])
         self._log = self._lyapunov(t, q1, q2, ref.q, q2d, s1, s2)
         self._log.update(P_hat=p[self.unk].copy(), Ks_hat=ks.copy(), q2d=q2d, dq2d=dq2d, ddq2d=ddq2d, s1=s1, s2=s2)
         # adaptation: exact integral of the held rate over one sample (forward Euler), K̂s projected
@@ -353,12 +392,16 @@ class AdaptiveController(LinkMotorLaw):
         return u
 
     # ------------------------------------------------------------------ Lyapunov function (3.3.5)
-    def _lyapunov(self, t, q1, q2, q1d, q2d, s1, s2) -> dict:
+    def _lyapunov(self, t, q1, q2, q1d, q2d, s1, s2, parts=None) -> dict:
+        """V (3.3.5) and its parts; ``parts`` = (V_s, V_e) when the compiled step formed them (same sums)."""
         plant = self.truth
-        Ks = plant.stiffness
-        de = (q1d - q1) - (q2d - q2)                                  # e1 - e2: eᵀKe = (e1-e2)ᵀKs(e1-e2)
-        Vs = 0.5 * float(s1 @ plant.link_arm(t).M(q1) @ s1 + s2 @ (plant.rotor_inertia * s2))
-        Ve = 0.5 * float(de @ (Ks * de))
+        if parts is None:  # the sums in the order of the compiled step (vdot, dot_cols)
+            Ks = plant.stiffness
+            de = (q1d - q1) - (q2d - q2)                              # e1 - e2: eᵀKe = (e1-e2)ᵀKs(e1-e2)
+            Vs = 0.5 * (vdot(dot_cols(plant.link_arm(t).M(q1), s1), s1) + vdot(s2, plant.rotor_inertia * s2))
+            Ve = 0.5 * vdot(de, Ks * de)
+        else:
+            Vs, Ve = float(parts[0]), float(parts[1])
         Vp = 0.0
         if self.p_true is not None:
             g = self.gain_full[self.unk]

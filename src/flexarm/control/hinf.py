@@ -50,7 +50,8 @@ import warnings
 
 import numpy as np
 
-from flexarm.control._common import Law, derivatives_along, desired_motor_trajectory, gain
+from flexarm.control import _native_laws
+from flexarm.control._common import _UNDECIDED, Law, derivatives_along, desired_motor_trajectory, dot_rows, gain
 from flexarm.control.hinf_design import HinfDesign
 from flexarm.dynamics import RigidArm
 from flexarm.errors import ConfigError
@@ -60,6 +61,9 @@ from flexarm.signals import Measurement
 ROBUST_FORMS = ("boundary", "sign", "none")
 #: Where :class:`FlexibleHinf` evaluates G0: along the reference only (as printed) or also at its link estimate.
 GRAVITY_FORMS = ("reference", "estimate")
+# the codes of the compiled step (_laws.cpp fl_hinf)
+_FEEDBACK = ("link", "motor")
+_ROBUST_CODES = ("none", "sign", "boundary")
 
 
 def _check_design(design, n: int) -> HinfDesign:
@@ -85,8 +89,11 @@ class _LinkHinf:
         return -(self.Ge @ e + self.Gv @ de)
 
     def W(self, M0, C0, e, de) -> np.ndarray:
-        """W ε of (6.4.4) (corrected pairing): M0 K ε2 + C0 K ε1 + T22⁻¹R⁻¹T2 ε."""
-        return M0 @ (self.K @ de) + C0 @ (self.K @ e) + self.Ge @ e + self.Gv @ de
+        """W ε of (6.4.4) (corrected pairing): M0 K ε2 + C0 K ε1 + T22⁻¹R⁻¹T2 ε (each product summed left to
+        right, :func:`~flexarm.control._common.dot_rows`, the order of the compiled step)."""
+        K = self.K
+        return dot_rows(M0, dot_rows(K, de)) + dot_rows(C0, dot_rows(K, e)) + dot_rows(self.Ge, e) \
+            + dot_rows(self.Gv, de)
 
 
 def rigid_weights(design) -> tuple[np.ndarray, np.ndarray]:
@@ -413,13 +420,16 @@ class FlexibleHinf(Law):
         ∂G0/∂q (q̂1 - q1d): it cancels the gravity's stiffness that the feedforward leaves to the feedback
         (the motor-side gravity compensation of elastic-joint PD control; at rest q1 → q1d to first order
         in ∂G/∂q / Ks). :meth:`default` uses "estimate".
+    native : bool
+        Run the law's step compiled (:mod:`flexarm.control._native_laws`, bitwise the same results) when the
+        kernel is available; False forces the Python path (the reference), as does ``FLEXARM_NATIVE=0``.
     """
 
     #: What the default construction (``feedback="motor"``, (6.4.13)) measures; an instance sets its own.
     measures = frozenset({"q2", "v2"})
 
     def __init__(self, model: FlexibleJointArm, design: HinfDesign, *, kp, feedback: str = "link", bounds=None,
-                 robust: str = "boundary", boundary=0.05, gravity: str = "reference"):
+                 robust: str = "boundary", boundary=0.05, gravity: str = "reference", native: bool = True):
         if not isinstance(model, FlexibleJointArm):
             raise ConfigError(f"model must be a FlexibleJointArm, got {type(model).__name__}")
         if feedback not in ("link", "motor"):
@@ -442,6 +452,7 @@ class FlexibleHinf(Law):
             z = np.zeros(model.n)
             self.rho_J, self.rho_D, self.rho_K = z, z, z
         self.phi = gain(boundary, model, "boundary")
+        self.native = bool(native)
         self._last: dict = {}
 
     @classmethod
@@ -538,15 +549,41 @@ class FlexibleHinf(Law):
         sw = np.sign(s_m) if self.robust == "sign" else np.clip(s_m / self.phi, -1.0, 1.0)
         return amp * sw
 
+    def _kernel(self):
+        """The compiled step (:mod:`flexarm.control._native_laws`), or None for the Python path (``native=False``,
+        ``FLEXARM_NATIVE=0``, no library, continuous joints); decided at the first call."""
+        k = self.__dict__.get("_compiled", _UNDECIDED)
+        if k is _UNDECIDED:
+            k = self._compiled = _native_laws.kernel(self.model, self.model) if self.native else None
+        return k
+
+    def __getstate__(self):
+        """Pickles leave the compiled kernel behind (the unpickled law finds its own when it runs)."""
+        state = self.__dict__.copy()
+        state.pop("_compiled", None)
+        return state
+
     def torque(self, q1, v1, q2, v2, ref) -> np.ndarray:
         """The law from the state (q1, v1 ignored by the motor-only law) and a ReferenceSample."""
         m = self.model
+        if (kernel := self._kernel()) is not None:
+            link = self.link
+            if q1 is None:
+                q1 = v1 = ref.q  # not read by the motor-only law
+            np.concatenate((q1, v1, q2, v2, ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q, link.K.ravel(), link.Ge.ravel(),
+                            link.Gv.ravel(), m.rotor_inertia, m.motor_damping, m.stiffness, m.link_damping, self.kp,
+                            self.rho_J, self.rho_D, self.rho_K, self.phi), out=kernel.inputs("hinf"))
+            out = kernel.hinf(_FEEDBACK.index(self.feedback), _ROBUST_CODES.index(self.robust),
+                              GRAVITY_FORMS.index(self.gravity))
+            n = self.n
+            self._last = {"q2d": out[n:2 * n], "s_m": out[2 * n:3 * n], "t_robust": out[3 * n:]}
+            return out[:n]
         mt, tau = self.motor_reference(ref)
         K = self.link.K
         em1, em2 = q2 - mt.q, v2 - mt.dq
-        s_m = em2 + K @ em1
-        dq_rm = mt.dq - K @ em1
-        ddq_rm = mt.ddq - K @ em2
+        s_m = em2 + dot_rows(K, em1)
+        dq_rm = mt.dq - dot_rows(K, em1)
+        ddq_rm = mt.ddq - dot_rows(K, em2)
         if self.feedback == "link":
             e, de = q1 - ref.q, v1 - ref.dq
         else:

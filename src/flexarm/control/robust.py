@@ -49,7 +49,11 @@ from flexarm.control._common import (
     LinkMotorLaw,
     derivatives_along,
     desired_motor_trajectory,
+    dot_cols,
+    dot_rows,
     link_jet,
+    shift,
+    vdot,
 )
 from flexarm.control.adaptive import parameter_vector
 from flexarm.errors import ConfigError
@@ -120,6 +124,10 @@ class RobustController(LinkMotorLaw):
         small γ1: the U terms change over a time ~ δ/|ξ̇|).
     truth : FlexibleJointArm, optional
         The plant, **only** for the logged Lyapunov function (4.3.5); default ``model``.
+    native : bool
+        Run the analytic mode's step compiled (:mod:`flexarm.control._native_laws`, bitwise the same
+        results) when the kernel is available; False forces the Python path (the reference), as does
+        ``FLEXARM_NATIVE=0``.
 
     Notes
     -----
@@ -129,7 +137,9 @@ class RobustController(LinkMotorLaw):
 
     def __init__(self, model, *, sample_time: float, lam=10.0, kd1=40.0, kd2=40.0, bounds=None,
                  relative_bounds: Mapping[str, float] | None = None, gamma1: float = 0.01, gamma2: float = 0.1,
-                 derivatives: str = "digital", jet_model=None, truth=None, fd_step: float = 1e-4):
+                 derivatives: str = "digital", jet_model=None, truth=None, fd_step: float = 1e-4,
+                 native: bool = True):
+        self.native = bool(native)
         if not (np.isfinite(fd_step) and fd_step > 0):
             raise ConfigError(f"fd_step must be finite and > 0 [s], got {fd_step}")
         self.fd_step = float(fd_step)
@@ -213,6 +223,7 @@ class RobustController(LinkMotorLaw):
 
     # ------------------------------------------------------------------ protocol
     def reset(self, t0, y, ref) -> None:
+        self.__dict__.pop("_compiled", None)  # the compiled step is decided again (native, FLEXARM_NATIVE)
         self.t0 = float(t0)
         self.t_prev: float | None = None
         self.d1 = BackwardDifference(self.T, self.model.n)
@@ -234,29 +245,38 @@ class RobustController(LinkMotorLaw):
         return self._log
 
     def delta(self, t: float) -> float:
-        """δ(t) = γ1 e^(-γ2 (t - t0))."""
+        """δ(t) = γ1 e^(-γ2 (t - t0)) (γ1 itself for a constant layer γ2 = 0: the same value, unevaluated)."""
+        if self.gamma2 == 0.0:
+            return self.gamma1
         return self.gamma1 * np.exp(-self.gamma2 * (t - self.t0))
 
     # ------------------------------------------------------------------ row 1: q2d
     def _row1(self, t, ref, q1, v1):
         """(τ, K̂s, U_p1, s1, w = q2d - q1d = τ/K̂s, ξ1 = Y_d1ᵀs1) at (t, ref, q1, v1)."""
+        return self._row1_rows(t, ref.q, ref.dq, ref.ddq, q1, v1)
+
+    def _row1_rows(self, t, rq, rdq, rddq, q1, v1):
+        # the sums in the order of the compiled step (dot_rows, dot_cols)
         lam = self.lam
-        vr1 = ref.dq + lam * (ref.q - q1)
-        ar1 = ref.ddq + lam * (ref.dq - v1)
+        vr1 = rdq + lam * (rq - q1)
+        ar1 = rddq + lam * (rdq - v1)
         s1 = vr1 - v1
         Y = self.model.link_regressor(q1, v1, ar1, vr1)
         d = self.delta(t)
-        xi = Y.T @ s1
+        xi = dot_cols(Y, s1)
         rho1 = self.rho[self.i_link]
         up1 = rho1 * xi / (np.abs(xi) + d)
-        tau = Y @ (self.p_bar[self.i_link] + up1) + self.kd1 * s1
+        tau = dot_rows(Y, self.p_bar[self.i_link] + up1) + self.kd1 * s1
         w, ks_hat = implicit_motor_offset(tau, s1, self.p_bar[self.i_ks], self.rho[self.i_ks], d)
         return tau, ks_hat, up1, s1, w, xi
+
 
     def __call__(self, t, y, ref):
         self._check_time(t)
         n, lam = self.model.n, self.lam
         q1, v1, q2, v2 = y.q1, y.v1, y.q2, y.v2
+        if (kernel := self._kernel()) is not None:
+            return self._call_native(kernel, t, q1, v1, q2, v2, ref)
         _, ks_hat, up1, s1, w, xi1 = self._row1(t, ref, q1, v1)
         if self.mode == "digital":
             q2d = ref.q + w
@@ -266,7 +286,7 @@ class RobustController(LinkMotorLaw):
             a1, j1 = link_jet(self.jet_model, q1, v1, q2, v2)
 
             def fn(dt, q1t, v1t):
-                tau_t, ks_t, *_ = self._row1(t + dt, ref.shifted(dt), q1t, v1t)
+                tau_t, ks_t, *_ = self._row1_rows(t + dt, *shift(ref, dt), q1t, v1t)
                 return np.concatenate([tau_t, ks_t])
 
             F, dF, ddF = derivatives_along(fn, q1, v1, a1, j1, h=self.fd_step)
@@ -282,21 +302,49 @@ class RobustController(LinkMotorLaw):
         xik2 = (q2d - ref.q) * s2                                     # Y_kd2ᵀ s2
         uk2 = self.rho[self.i_ks] * xik2 / (np.abs(xik2) + d)
         u = p2[:n] * ar2 + p2[n:] * vr2 + (q2d - ref.q) * (self.p_bar[self.i_ks] + uk2) + self.kd2 * s2
-        self._log = self._lyapunov(t, q1, q2, ref.q, q2d, s1, s2)
+        self._finish(t, d, q1, q2, ref, q2d, dq2d, ddq2d, s1, s2, ks_hat, up1, up2, uk2,
+                     allow=self._allowance(d, w, s1, xi1, xi2, xik2))
+        return u
+
+    def _call_native(self, kernel, t, q1, v1, q2, v2, ref):
+        """The analytic step compiled (same operations, same order as the Python path)."""
+        n, r1, h = self.model.n, kernel.r1, self.fd_step
+        jmod = self.jet_model
+        plant = self.truth
+        own = plant.link_arm(t) is self.model.arm  # V from the kernel's M(q1) (same model)
+        d = self.delta(t + 0.0)
+        np.concatenate((q1, v1, q2, v2, ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q, self.lam, self.kd1, self.kd2,
+                        jmod.stiffness, jmod.link_damping, self.rho, self.p_bar,
+                        (d, self.delta(t + h), self.delta(t + -h)), plant.rotor_inertia, plant.stiffness,
+                        (1.0 if own else 0.0,)), out=kernel.inputs("robust"))
+        out = kernel.robust(h)
+        u, q2d, dq2d, ddq2d, s1, s2, ks_hat, w, uk2, xik2 = out[:10 * n].reshape(10, n)
+        up1 = out[10 * n:10 * n + r1]
+        up2 = out[10 * n + 2 * r1:12 * n + 2 * r1]
+        self._finish(t, d, q1, q2, ref, q2d, dq2d, ddq2d, s1, s2, ks_hat, up1, up2, uk2, V=out[-2] if own else None,
+                     allow=float(out[-1]))
+        return u
+
+    def _allowance(self, d, w, s1, xi1, xi2, xik2) -> float:
+        """Σ_i ρ_i|ξ_i|δ/(|ξ_i| + δ) over the four robust pairs, each summed in order (as the compiled step)."""
         xik1 = -w * s1
-        allow = sum(float(np.sum(rho * np.abs(xi) * d / (np.abs(xi) + d))) for rho, xi in (
+        return sum(float(np.cumsum(rho * np.abs(xi) * d / (np.abs(xi) + d))[-1]) for rho, xi in (
             (self.rho[self.i_link], xi1), (self.rho[self.i_motor], xi2), (self.rho[self.i_ks], xik1),
             (self.rho[self.i_ks], xik2)))
+
+    def _finish(self, t, d, q1, q2, ref, q2d, dq2d, ddq2d, s1, s2, ks_hat, up1, up2, uk2, *, V=None, allow):
+        """The log: Lyapunov function (4.3.5) (``V`` when the compiled step formed it), its allowance and the
+        robust terms."""
+        self._log = self._lyapunov(t, q1, q2, ref.q, q2d, s1, s2) if V is None else {"V": np.array(float(V))}
         self._log.update(V_allowance=np.array(allow), V_allowance_max=np.array(d * self.rho_sum), Ks_hat=ks_hat,
                          U_p1=up1, U_p2=up2, U_k1=ks_hat - self.p_bar[self.i_ks], U_k2=uk2, q2d=q2d, dq2d=dq2d,
                          ddq2d=ddq2d, s1=s1, s2=s2)
-        return u
 
     def _lyapunov(self, t, q1, q2, q1d, q2d, s1, s2) -> dict:
         plant = self.truth
-        de = (q1d - q1) - (q2d - q2)
-        V = 0.5 * float(s1 @ plant.link_arm(t).M(q1) @ s1 + s2 @ (plant.rotor_inertia * s2)
-                        + de @ (plant.stiffness * de))
+        de = (q1d - q1) - (q2d - q2)  # the sums in the order of the compiled step (vdot, dot_cols)
+        V = 0.5 * ((vdot(dot_cols(plant.link_arm(t).M(q1), s1), s1) + vdot(s2, plant.rotor_inertia * s2))
+                   + vdot(de, plant.stiffness * de))
         return {"V": np.array(V)}
 
 

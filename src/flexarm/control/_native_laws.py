@@ -1,0 +1,175 @@
+"""Compiled per-sample steps of the chapter 3, 4 and 6 laws (``_laws.cpp``).
+
+Profile (cProfile, 201 samples of the default constructions, bench_laws' recording): the analytic
+:class:`~flexarm.control.AdaptiveController` and :class:`~flexarm.control.RobustController` spend their
+sample in three Slotine-Li regressors along the predicted link motion (``derivatives_along``: three
+Pinocchio regressor passes each behind the checked wrapper, ~66 µs per regressor on the panda), three
+ABAs (``link_jet``), 22 argument checks and some sixty small array operations (``__call__`` itself ~175 µs):
+0.6-1.8 ms per sample on scara2 and the panda. Every stage is needed (the central differences take three
+points, the step h is the accuracy test's), so the whole step is compiled instead: one call does the link jet,
+the regressors, the differences, q2d and its derivatives, u, the adaptation (or the robust terms) and the
+Lyapunov function, with the same operations in the same order as the Python path, which stays the reference:
+bitwise-identical results (``tests/test_native_laws.py``). The sums that were BLAS products (whose summation
+order is the library's) are formed left to right in both paths (``_common.dot_rows``, ``dot_cols``, ``vdot``,
+and the reference's Taylor shift ``_common.shift``): a change of round-off only, but one the central second
+difference amplifies by 1/h², so it must be the same order in both. :class:`~flexarm.control.FlexibleHinf`'s
+step ((6.4.3) along the reference, W ε, the robust and gravity terms) is compiled the same way.
+
+Built and loaded by :mod:`flexarm.native` (cached by source hash, one warning and the Python path when it
+cannot be built). ``FLEXARM_NATIVE=0`` or a law's ``native=False`` forces the Python path. The kernel
+covers arms without continuous joints (``model.nq == n``) for the law's model and its ``jet_model``; the
+logged V is formed in the kernel when the law's truth is its model (else in Python, the same sums).
+
+The library is opened a second time as a :class:`ctypes.PyDLL` so that the calls keep the GIL: a kernel's
+Pinocchio data and buffers are shared by every law on the same arms (and by copies of a law), and only one
+step runs at a time.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import weakref
+from pathlib import Path
+
+import numpy as np
+
+from flexarm import native
+
+SOURCE = Path(__file__).with_name("_laws.cpp")
+ABI_VERSION = 2
+WHAT = "law kernels (chapters 3, 4, 6)"
+
+
+def _declare(lib) -> None:
+    vp, i, d, sz = ctypes.c_void_p, ctypes.c_int, ctypes.c_double, ctypes.c_size_t
+    lib.fl_abi_version.restype = i
+    lib.fl_abi_version.argtypes = []
+    lib.fl_create.restype = vp
+    lib.fl_create.argtypes = [ctypes.c_char_p, sz, ctypes.c_char_p, sz, i, vp, i]
+    lib.fl_destroy.restype = None
+    lib.fl_destroy.argtypes = [vp]
+    lib.fl_link_regressor.restype = None
+    lib.fl_link_regressor.argtypes = [vp, vp, vp, vp, vp, vp]
+    lib.fl_link_jet.restype = None
+    lib.fl_link_jet.argtypes = [vp, vp, vp, vp, vp, vp, vp, vp, vp]
+    lib.fl_adaptive.restype = None
+    lib.fl_adaptive.argtypes = [vp, vp, d, vp]
+    lib.fl_robust.restype = None
+    lib.fl_robust.argtypes = [vp, vp, d, vp]
+    lib.fl_hinf.restype = None
+    lib.fl_hinf.argtypes = [vp, vp, i, i, i, vp]
+
+
+_pydll = None
+
+
+def library():
+    """The kernels as a :class:`ctypes.PyDLL` (calls keep the GIL), or None when they cannot be built or
+    loaded or ``FLEXARM_NATIVE=0`` (:func:`flexarm.native.load` warns once)."""
+    global _pydll
+    lib = native.load(SOURCE, abi=ABI_VERSION, what=WHAT, declare=_declare, stacklevel=5,
+                      check=lambda lib: lib.fl_abi_version() == ABI_VERSION)
+    if lib is None:
+        return None
+    if _pydll is None or _pydll._handle != lib._handle:
+        py = ctypes.PyDLL(lib._name, handle=lib._handle)
+        _declare(py)
+        _pydll = py
+    return _pydll
+
+
+def supports(model, jet_model) -> bool:
+    """The kernel's case: no continuous joints in the law's model nor in its jet model (``nq == nv == n``)."""
+    return all(m.arm.model.nq == m.arm.model.nv == m.n for m in (model, jet_model))
+
+
+class LawKernel:
+    """The compiled steps bound to one model's link arm (regressor) and one jet model's arm (ABA).
+
+    Parameters
+    ----------
+    model : FlexibleJointArm
+        The law's model (its arm's base parameters give the regressor's columns).
+    jet_model : FlexibleJointArm
+        The model predicting q̈1, q⃛1.
+    lib : ctypes.PyDLL
+        From :func:`library`.
+    """
+
+    def __init__(self, model, jet_model, lib):
+        self.lib, self.n = lib, model.n
+        base = model.arm.base_parameters()
+        self.r1 = base.size + model.n
+        self.size = 3 * model.n + self.r1
+        self._cols = np.ascontiguousarray(base.columns, dtype=np.int64)
+        blob, jet_blob = model.arm.model.saveToString().encode(), jet_model.arm.model.saveToString().encode()
+        handle = lib.fl_create(blob, len(blob), jet_blob, len(jet_blob), self.n, self._cols.ctypes.data,
+                               base.size)
+        if not handle:
+            raise RuntimeError("the law kernel could not load the Pinocchio models")
+        self.handle = handle
+        weakref.finalize(self, lib.fl_destroy, handle)
+        # per-step input and output buffers (the calls hold the GIL: one step at a time), their addresses
+        n, r1 = self.n, self.r1
+        sizes = {"adaptive": (17 * n + 2 * self.size + 2, 6 * n + 2 * self.size + n * r1 + 2),
+                 "robust": (16 * n + 2 * self.size + 4, 14 * n + 2 * r1 + 2),
+                 "hinf": (18 * n + 3 * n * n, 4 * n)}
+        self._buffers = {}
+        for key, (size_in, size_out) in sizes.items():
+            buf_in, buf_out = np.empty(size_in), np.empty(size_out)
+            self._buffers[key] = (buf_in, buf_in.ctypes.data, buf_out, buf_out.ctypes.data)
+
+    def inputs(self, step: str) -> np.ndarray:
+        """The input buffer of ``step`` ("adaptive", "robust", "hinf"): fill it (``np.concatenate(..., out=)``)
+        and call the step."""
+        return self._buffers[step][0]
+
+    def link_regressor(self, q, v, a, v_ref) -> np.ndarray:
+        """Y_1 (n, r + n) of :meth:`FlexibleJointArm.link_regressor` (trusted float64 (n,) inputs)."""
+        out = np.empty((self.n, self.r1))
+        args = [np.ascontiguousarray(x, dtype=float) for x in (q, v, a, v_ref)]
+        self.lib.fl_link_regressor(self.handle, *(x.ctypes.data for x in args), out.ctypes.data)
+        return out
+
+    def link_jet(self, q1, v1, q2, v2, Ks, D) -> tuple[np.ndarray, np.ndarray]:
+        """(q̈1, q⃛1) of :func:`flexarm.control._common.link_jet` with the jet model's Ks, D."""
+        a1, j1 = np.empty(self.n), np.empty(self.n)
+        args = [np.ascontiguousarray(x, dtype=float) for x in (q1, v1, q2, v2, Ks, D)]
+        self.lib.fl_link_jet(self.handle, *(x.ctypes.data for x in args), a1.ctypes.data, j1.ctypes.data)
+        return a1, j1
+
+    def adaptive(self, eden: float) -> np.ndarray:
+        """One analytic :class:`AdaptiveController` step on :meth:`inputs` ("adaptive", layout in ``_laws.cpp``):
+        a fresh (6n + 2 size + n r1 + 2,) array."""
+        _, p_in, out, p_out = self._buffers["adaptive"]
+        self.lib.fl_adaptive(self.handle, p_in, eden, p_out)
+        return out.copy()
+
+    def robust(self, h: float) -> np.ndarray:
+        """One analytic :class:`RobustController` step on :meth:`inputs` ("robust"): a fresh (14n + 2 r1 + 2,) array."""
+        _, p_in, out, p_out = self._buffers["robust"]
+        self.lib.fl_robust(self.handle, p_in, h, p_out)
+        return out.copy()
+
+    def hinf(self, feedback: int, robust: int, gravity: int) -> np.ndarray:
+        """One :class:`FlexibleHinf` step on :meth:`inputs` ("hinf"): u, q2d, s_m, t_robust, a fresh (4n,) array."""
+        _, p_in, out, p_out = self._buffers["hinf"]
+        self.lib.fl_hinf(self.handle, p_in, feedback, robust, gravity, p_out)
+        return out.copy()
+
+_KERNELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def kernel(model, jet_model) -> LawKernel | None:
+    """The (cached) kernel of ``model`` and ``jet_model``, or None for the Python path (no library, or an arm
+    with continuous joints)."""
+    if not native.enabled() or not supports(model, jet_model):
+        return None
+    lib = library()
+    if lib is None:
+        return None
+    inner = _KERNELS.setdefault(model.arm, weakref.WeakKeyDictionary())
+    k = inner.get(jet_model.arm)
+    if k is None:
+        k = inner[jet_model.arm] = LawKernel(model, jet_model, lib)
+    return k

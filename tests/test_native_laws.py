@@ -1,0 +1,199 @@
+"""The compiled analytic steps of the chapter 3-4 laws (flexarm.control._native_laws, _laws.cpp) against the
+Python path, which stays the reference: bitwise-identical torques, desired motor trajectories, estimates and
+logs, on scara2 (thesis) and on the 7-DOF panda (a URDF arm), and the summation-order helpers of the
+Python path (dot_rows, dot_cols, vdot, shift) against the formulas they replaced (BLAS products and
+ReferenceSample.shifted) to round-off.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import flexarm as fa
+from flexarm.control import _native_laws
+from flexarm.control._common import dot_cols, dot_rows, link_jet, shift, vdot
+from flexarm.control.adaptive import AdaptiveController
+from flexarm.control.robust import RobustController
+from flexarm.flexjoint import thesis, with_drives
+from flexarm.signals import Measurement, ReferenceSample
+from flexarm.trajectories import rest_to_rest
+
+T = 0.001
+
+
+def _panda():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the URDF damping notice
+        return with_drives(fa.load("panda"))
+
+
+ARMS = {
+    "scara2": (thesis.scara2, np.array([0.3, 0.9]), np.array([0.4, -0.5])),
+    "panda": (_panda, np.array([0.0, -0.4, 0.0, -2.0, 0.0, 1.6, 0.8]), 0.3 * np.array([1, -1, 1, -1, 1, -1, 1.0])),
+}
+
+
+@pytest.fixture(scope="module", params=sorted(ARMS))
+def case(request):
+    make, q0, dq = ARMS[request.param]
+    plant = make()
+    ref = rest_to_rest(q0, q0 + dq, 1.0, order=9)
+    return request.param, plant, ref
+
+
+@pytest.fixture(scope="module")
+def lib():
+    lib = _native_laws.library() if fa.native.enabled() else None
+    if lib is None:
+        pytest.skip("native law kernels unavailable (no compiler/headers, or FLEXARM_NATIVE=0)")
+    return lib
+
+
+def _states(plant, ref, count, seed=0):
+    """(t, Measurement, ReferenceSample) near the reference: links and motors off it by a few mrad."""
+    rng = np.random.default_rng(seed)
+    n = plant.n
+    out = []
+    for k in range(count):
+        t = 0.2 + k * T
+        r = ref(t)
+        q1 = r.q + 0.01 * rng.standard_normal(n)
+        v1 = r.dq + 0.05 * rng.standard_normal(n)
+        q2 = q1 + plant.arm.G(q1) / plant.stiffness + 1e-3 * rng.standard_normal(n)
+        v2 = v1 + 0.05 * rng.standard_normal(n)
+        out.append((t, Measurement(t, {"q1": q1, "v1": v1, "q2": q2, "v2": v2}), r))
+    return out
+
+
+def _run(law, samples):
+    law.reset(samples[0][0], samples[0][1], samples[0][2])
+    us, logs = [], []
+    for t, y, r in samples:
+        us.append(np.array(law(t, y, r)))
+        logs.append({k: np.array(v) for k, v in law.internals().items()})
+    return np.array(us), logs
+
+
+def _same_logs(a, b):
+    assert len(a) == len(b)
+    for la, lb in zip(a, b, strict=True):
+        assert la.keys() == lb.keys()
+        for key in la:
+            np.testing.assert_array_equal(la[key], lb[key], err_msg=key)
+
+
+def test_kernel_regressor_and_jet_are_the_python_ones_bit_for_bit(case, lib):
+    _, plant, ref = case
+    k = _native_laws.kernel(plant, plant)
+    rng = np.random.default_rng(1)
+    n = plant.n
+    for _ in range(5):
+        q, v, a, vr, q2, v2 = (rng.standard_normal(n) for _ in range(6))
+        np.testing.assert_array_equal(k.link_regressor(q, v, a, vr), plant.link_regressor(q, v, a, vr))
+        a1, j1 = link_jet(plant, q, v, q2, v2)
+        ka1, kj1 = k.link_jet(q, v, q2, v2, plant.stiffness, plant.link_damping)
+        np.testing.assert_array_equal(ka1, a1)
+        np.testing.assert_array_equal(kj1, j1)
+
+
+@pytest.mark.parametrize("variant", ["default", "stiffness_eps"])
+def test_adaptive_analytic_step_is_the_python_step_bit_for_bit(case, lib, variant):
+    name, plant, ref = case
+    if variant == "default":
+        make = lambda native: AdaptiveController.default(plant, sample_time=T, reference=ref)  # noqa: E731
+    else:  # K̂s adapted too (the q̇2d <-> dK̂s/dt loop), the ε term on, a mismatched jet model, V of a truth
+        jet, truth = plant.perturbed(0.1, seed=3), plant.perturbed(0.05, seed=9)
+        make = lambda native: AdaptiveController(  # noqa: E731
+            plant, sample_time=T, unknown=("stiffness", "link", "motor"), adaptation_gain=0.5,
+            lambda1=0.3, lambda2=2.0, derivatives="analytic", jet_model=jet, truth=truth, native=native)
+    fast, slow = make(True), make(False)
+    if variant == "default":
+        slow.native = False
+    assert fast._kernel() is not None and slow._kernel() is None
+    samples = _states(plant, ref, 12)
+    uf, lf = _run(fast, samples)
+    us, ls = _run(slow, samples)
+    np.testing.assert_array_equal(uf, us)
+    _same_logs(lf, ls)
+    np.testing.assert_array_equal(fast.p_hat, slow.p_hat)
+    assert np.any(fast.p_hat != fast.p_init)  # the estimates moved: the rate was exercised
+
+
+@pytest.mark.parametrize("variant", ["default", "all_bounds"])
+def test_robust_analytic_step_is_the_python_step_bit_for_bit(case, lib, variant):
+    name, plant, ref = case
+    if variant == "default":
+        fast = RobustController.default(plant, sample_time=T, reference=ref)
+        slow = RobustController.default(plant, sample_time=T, reference=ref)
+        slow.native = False
+    else:  # bounds on every group (the implicit K̂s and U_p2, U_k2), a decaying layer, another fd step
+        kw = dict(sample_time=T, relative_bounds={"link": 0.3, "stiffness": 0.5, "motor": 0.3}, gamma1=0.05,
+                  gamma2=3.0, derivatives="analytic", jet_model=plant.perturbed(0.1, seed=4), fd_step=2e-4,
+                  truth=plant.perturbed(0.05, seed=8))
+        fast, slow = RobustController(plant, **kw), RobustController(plant, native=False, **kw)
+    assert fast._kernel() is not None and slow._kernel() is None
+    samples = _states(plant, ref, 8, seed=2)
+    uf, lf = _run(fast, samples)
+    us, ls = _run(slow, samples)
+    np.testing.assert_array_equal(uf, us)
+    _same_logs(lf, ls)
+    assert np.any(lf[-1]["U_p1"] != 0)
+
+
+def test_flexarm_native_0_forces_the_python_path(case, monkeypatch):
+    _, plant, ref = case
+    monkeypatch.setenv("FLEXARM_NATIVE", "0")
+    law = AdaptiveController.default(plant, sample_time=T, reference=ref)
+    assert law._kernel() is None
+    assert RobustController.default(plant, sample_time=T, reference=ref)._kernel() is None
+    from flexarm.control.hinf import FlexibleHinf
+
+    assert FlexibleHinf.default(plant, sample_time=T, reference=ref)._kernel() is None
+
+
+def test_ordered_sums_and_shift_equal_the_formulas_they_replace():
+    """dot_rows/dot_cols/vdot (left-to-right sums) equal A @ x, A.T @ x, a @ b and shift equals ReferenceSample.shifted
+    to 1e-12 relative to the sum of the magnitudes, on random data (only the rounding order differs)."""
+    rng = np.random.default_rng(7)
+    for m, k in ((2, 10), (7, 57), (1, 3)):
+        A, x, y = rng.standard_normal((m, k)), rng.standard_normal(k), rng.standard_normal(m)
+        np.testing.assert_allclose(dot_rows(A, x), A @ x, rtol=0, atol=1e-12 * (np.abs(A) @ np.abs(x)).max())
+        np.testing.assert_allclose(dot_cols(A, y), A.T @ y, rtol=0, atol=1e-12 * (np.abs(A).T @ np.abs(y)).max())
+        assert abs(vdot(x, x[::-1]) - x @ x[::-1]) <= 1e-12 * (np.abs(x) @ np.abs(x))
+        rows = [rng.standard_normal(m) * 10.0**j for j in range(5)]
+        r = ReferenceSample(0.3, *rows)
+        for dt in (1e-4, -1e-4, 2e-3):
+            s = r.shifted(dt)
+            for got, want in zip(shift(r, dt), (s.q, s.dq, s.ddq), strict=True):
+                np.testing.assert_allclose(got, want, rtol=1e-12, atol=0)
+        assert all(a is b for a, b in zip(shift(r, 0.0), (r.q, r.dq, r.ddq), strict=True))
+
+
+@pytest.mark.parametrize("variant", ["default", "link_boundary", "link_sign"])
+def test_flexible_hinf_step_is_the_python_step_bit_for_bit(case, lib, variant):
+    from flexarm.control.hinf import FlexibleHinf
+
+    name, plant, ref = case
+    if variant == "default":  # (6.4.13), motor feedback, G0 also at the estimate
+        fast = FlexibleHinf.default(plant, sample_time=T, reference=ref)
+        slow = FlexibleHinf.default(plant, sample_time=T, reference=ref)
+        slow.native = False
+    else:  # (6.4.6) with robust terms on the drive parameters, G0 along the reference only
+        base = FlexibleHinf.default(plant, sample_time=T, reference=ref)
+        n = plant.n
+        bounds = {"rotor_inertia": 0.2 * plant.rotor_inertia, "motor_damping": 0.3 * plant.motor_damping + 0.1,
+                  "stiffness": 0.1 * plant.stiffness}
+        kw = dict(kp=base.kp, feedback="link", bounds=bounds, robust=variant.split("_")[1],
+                  boundary=np.full(n, 0.02))
+        fast, slow = FlexibleHinf(plant, base.design, **kw), FlexibleHinf(plant, base.design, native=False, **kw)
+    assert fast._kernel() is not None and slow._kernel() is None
+    samples = _states(plant, ref, 8, seed=5)
+    uf, lf = _run(fast, samples)
+    us, ls = _run(slow, samples)
+    np.testing.assert_array_equal(uf, us)
+    _same_logs(lf, ls)
+    if variant != "default":
+        assert np.any(lf[-1]["t_robust"] != 0)
