@@ -38,8 +38,22 @@ Departures from the print (each re-derived; see THESIS_NOTES.md):
 
 θ̇d, θ̈d are computed either digitally (``derivatives="digital"``: backward differences at the sample
 rate, what the thesis did) or analytically (``"analytic"``: the chain rule along the model-predicted link
-motion from the *estimated* link state, Remark 5.4.2: :func:`~flexarm.control._common.link_jet` gives
-q̈1, q⃛1 at (x̂1, x̂2, q2, q̇2) and :func:`~flexarm.control._common.derivatives_along` differentiates θd).
+motion from the *estimated* link state, Remark 5.4.2: the link jet q̈1, q⃛1 at (x̂1, x̂2, q2, q̇2) by the
+model (the formulas of :func:`~flexarm.control._common.link_jet`) and central differences of θd along it
+(those of :func:`~flexarm.control._common.derivatives_along`, the reference advanced by its 4th-order
+Taylor expansion as in :meth:`ReferenceSample.shifted <flexarm.signals.ReferenceSample.shifted>`), written
+out here elementwise in a fixed order.
+
+Compiled kernel (``compiled``, default: when :func:`flexarm.native.enabled`): θd, θ̇d, θ̈d and M̂(q1) of
+the analytic mode (and Y_d of the adaptive law) run in C++ (:class:`flexarm.observers._native.LinksTwin`),
+the same arithmetic in the same order as the Python path, which stays the reference (bitwise identical:
+central differences of step 1e-4 s amplify any round-off difference of θd by 1e8 in θ̈d, so nothing less
+would do). Hence no matrix-vector product in θd (a BLAS product's summation order cannot be reproduced):
+M q̈r + C(q1, q̇1) q̇r + G is two RNEA passes (:meth:`LinkModel.slotine_li
+<flexarm.observers.LinkModel.slotine_li>`). The adaptive law uses the kernel when it does not differentiate
+its estimate (P̂̇ = 0 along the path, the default structure): θd = Y_d P̂ + ... is then evaluated as
+M̂ q̈r + Ĉ q̇r + Ĝ + D̂ q̇r at the realised P̂ (the same value to round-off), and Y_d is formed once per sample,
+for (5.5.10) only.
 """
 
 from __future__ import annotations
@@ -49,17 +63,17 @@ from typing import ClassVar
 
 import numpy as np
 
+from flexarm import native
 from flexarm.control._common import (
     BackwardDifference,
     Law,
     check_mode,
     check_sample_time,
-    derivatives_along,
     gain,
-    link_jet,
 )
 from flexarm.control.tracking_design import tracking_design
 from flexarm.errors import ConfigError
+from flexarm.observers import _native
 from flexarm.observers.robust_sliding import RobustBounds, RobustSlidingObserver, parameter_box, robust_bounds
 from flexarm.observers.sliding import LinkModel, SlidingObserver
 from flexarm.signals import ReferenceSample
@@ -101,6 +115,38 @@ def thesis_gains(model, K4_over_Ks: float = 1.0, K3_over_Ks: float = 5.0) -> dic
     return {"K1": 1.0, "K2": 50.0, "K3": K3_over_Ks * model.stiffness, "K4": K4_over_Ks * model.stiffness}
 
 
+#: Step [s] of the central difference that gives the link jerk q⃛1 (that of ``_common.link_jet``).
+JET_STEP = 1e-6
+#: Step [s] of the central differences of θd along the predicted motion (that of ``_common.derivatives_along``).
+ALONG_STEP = 1e-4
+
+
+def _steps() -> np.ndarray:
+    """(hj, 2 hj, h, 2 h, h², then τ, τ²/2, τ³/6, τ⁴/24 for τ = +h and τ = -h): the doubles both paths use."""
+    hj, h = JET_STEP, ALONG_STEP
+    c = [hj, 2 * hj, h, 2 * h, h**2]
+    for tau in (h, -h):
+        c += [tau, tau**2 / 2, tau**3 / 6, tau**4 / 24]
+    return np.array(c)
+
+
+_STEPS = _steps()
+
+
+def _shift(ref: ReferenceSample, k) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(q1d, q̇1d, q̈1d) at t + τ by the 4th-order Taylor expansion (``ReferenceSample.shifted``), summed
+    left to right with the coefficients k = (τ, τ²/2, τ³/6, τ⁴/24)."""
+    t, c2, c3, c4 = k
+    q, dq, ddq, d3, d4 = ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q
+    return ((((q + t * dq) + c2 * ddq) + c3 * d3) + c4 * d4, ((dq + t * ddq) + c2 * d3) + c3 * d4,
+            (ddq + t * d3) + c2 * d4)
+
+
+def _quad(M, x) -> float:
+    """xᵀ M x as numpy's pairwise sums ((M * x).sum(axis=-1) * x).sum() (the compiled kernel's order)."""
+    return float(((M * x).sum(axis=-1) * x).sum())
+
+
 class _ArmView:
     """``forward_dynamics`` of a :class:`LinkModel` with the interface :func:`link_jet` expects."""
 
@@ -117,7 +163,8 @@ class _Tracking(Law):
 
     measures = frozenset()
 
-    def __init__(self, model, *, K1, K2, K3, K4, sample_time, P=None, derivatives="analytic"):
+    def __init__(self, model, *, K1, K2, K3, K4, sample_time, P=None, derivatives="analytic",
+                 compiled: bool | None = None):
         self.model = model
         self.n = model.n
         self.K1 = gain(K1, model, "K1")
@@ -133,6 +180,39 @@ class _Tracking(Law):
         self.d1 = BackwardDifference(self.T, self.n)
         self.d2 = BackwardDifference(self.T, self.n)
         self._log: dict[str, np.ndarray] = {}
+        if compiled not in (None, True, False):
+            raise ConfigError(f"compiled must be None, True or False, got {compiled!r}")
+        self.compiled = compiled
+        self._twin = None
+        self._twin_decided = False
+
+    def _kernel(self):
+        """The compiled θd kernel (synced with ``self.links``), or None for the Python path; decided at the
+        first sample after each ``reset``."""
+        if not self._twin_decided:
+            self._twin_decided = True
+            self._twin = None
+            if (self.compiled is not False and self.derivatives == "analytic" and native.enabled()
+                    and _native.supports(self.links)):
+                self._twin = _native.twin(_native.LinksTwin, self.links, self.Ks, self.K1, self.K2, _STEPS)
+                if self._twin is not None:
+                    self._twin.set_gains(*self._kernel_gains())
+        twin = self._twin
+        if twin is not None:
+            twin.sync(self.links)
+        return twin
+
+    def _kernel_gains(self):
+        """The constant factors (6, n) and the feed-forward flag of the law's compiled sample
+        (:meth:`LinksTwin.set_gains <flexarm.observers._native.LinksTwin.set_gains>`), taken when the kernel is
+        set up (each ``reset``)."""
+        return np.zeros((6, self.n)), False
+
+    def __getstate__(self):
+        """Copies and pickles leave the compiled kernel behind (the copy builds its own when it runs)."""
+        state = self.__dict__.copy()
+        state["_twin"], state["_twin_decided"] = None, False
+        return state
 
     #: the law adapts P (then Y_d is formed every sample); otherwise θd comes from the law's link model
     adaptive = False
@@ -163,30 +243,62 @@ class _Tracking(Law):
 
     def theta_d_derivatives(self, ref, q1, v1, q2, v2, P, dP=None):
         """(θd, θ̇d, θ̈d, Y_d, s, e) analytically or digitally (Y_d only for an adaptive law, else None)."""
-        if self.adaptive:
+        return self._theta_all(ref, q1, v1, q2, v2, P, dP)[:6]
+
+    def _theta_all(self, ref, q1, v1, q2, v2, P, dP=None, mass: bool = False):
+        """(θd, θ̇d, θ̈d, Y_d, s, e, M̂(q1) or None), compiled when the kernel is in use."""
+        moving = self.adaptive and dP is not None and np.any(dP)  # θd = Y_d (P̂ + τ P̂̇) along the path
+        if self.adaptive and not moving:
+            self.links.set(P)  # (a no-op when the law set it already) θd from the link model at P̂
+        twin = None if moving else self._kernel()
+        if twin is not None:
+            th, dth, ddth, s, e, M, Y = twin.theta_derivatives(ref, q1, v1, q2, v2, mass, self.adaptive)
+            return th, dth, ddth, Y, s, e, M
+        if moving:
             th, Y, s, e = self.theta_d(ref, q1, v1, P)
         else:
-            (th, s, e), Y = self.theta_d_model(ref, q1, v1), None
+            th, s, e = self.theta_d_model(ref, q1, v1)
+            Y = self.regressor_terms(ref, q1, v1)[0] if self.adaptive else None
+        M = self.links.mass(q1) if mass else None
         if self.derivatives == "digital":
             dth = self.d1(th)
-            return th, dth, self.d2(dth), Y, s, e
-        self._jet_model.link_damping = self.links.D
-        a1, j1 = link_jet(self._jet_model, q1, v1, q2, v2)
-        if self.adaptive:
-            Pdot = np.zeros_like(P) if dP is None else dP
+            return th, dth, self.d2(dth), Y, s, e, M
+        # link jet (``_common.link_jet``): q̈1 = ABA(q1, q̇1, Ks (q2 - q1) - D q̇1), q⃛1 by a central difference
+        lm, Ks, c = self.links, self.Ks, _STEPS
+        dyn, D = lm.dynamics, lm.D
 
-            def fn(tau, q, v):
-                return self.theta_d(ref.shifted(tau), q, v, P + tau * Pdot)[0]
-        else:
-            def fn(tau, q, v):
-                return th if tau == 0.0 else self.theta_d_model(ref.shifted(tau), q, v)[0]
+        def acc(a, b, x):
+            return dyn.forward(a, b, Ks * (x - a) - D * b)
 
-        _, dth, ddth = derivatives_along(fn, q1, v1, a1, j1)
-        return th, dth, ddth, Y, s, e
+        hj = c[0]
+        a1 = acc(q1, v1, q2)
+        j1 = (acc(q1 + hj * v1, v1 + hj * a1, q2 + hj * v2) - acc(q1 - hj * v1, v1 - hj * a1, q2 - hj * v2)) / c[1]
+        # θd at τ = ±h along q1(τ) = q1 + τ q̇1 + τ²/2 q̈1 + τ³/6 q⃛1 (``_common.derivatives_along``)
+        f = []
+        for k in (c[5:9], c[9:13]):
+            t, c2, c3 = k[0], k[1], k[2]
+            q = ((q1 + t * v1) + c2 * a1) + c3 * j1
+            v = (v1 + t * a1) + c2 * j1
+            rq, rdq, rddq = _shift(ref, k)
+            if moving:
+                f.append(self.theta_d(ReferenceSample(ref.t + t, rq, rdq, rddq, ref.d3q, ref.d4q, ref.x), q, v,
+                                      P + t * dP)[0])
+            else:
+                f.append(self._theta_rows(rq, rdq, rddq, q, v))
+        fp, fm = f
+        return th, (fp - fm) / c[3], (fp - 2 * th + fm) / c[4], Y, s, e, M
+
+    def _theta_rows(self, rq, rdq, rddq, q1, v1) -> np.ndarray:
+        """θd of :meth:`theta_d_model` for the reference rows (q1d, q̇1d, q̈1d)."""
+        e = q1 - rq
+        qr_dot = rdq - self.K1 * e
+        qr_ddot = rddq - self.K1 * (v1 - rdq)
+        return self.links.slotine_li(q1, v1, qr_ddot, qr_dot) + self.Ks * rq - self.K2 * (v1 - qr_dot)
 
     def reset(self, t0, y, ref):
         self.d1 = BackwardDifference(self.T, self.n)
         self.d2 = BackwardDifference(self.T, self.n)
+        self._twin_decided = False  # the next sample decides again whether the compiled kernel is used
 
     def internals(self):
         return self._log
@@ -228,6 +340,10 @@ class FullStateTracking(_Tracking):
     P : (r + n,), optional
         Link parameters [π_b; D].
     derivatives : "analytic" or "digital"
+    compiled : bool, optional
+        Compute θd, θ̇d, θ̈d and M̂ in the compiled kernel (module docstring; bitwise identical to the Python
+        path). None (default): when :func:`flexarm.native.enabled` and the kernel builds (else one warning and
+        the Python path), decided at the first sample after each ``reset``; False: the Python path.
     """
 
     measures = frozenset({"q1", "v1", "q2", "v2"})
@@ -256,13 +372,23 @@ class FullStateTracking(_Tracking):
         law.default_design = d
         return law
 
-    def __init__(self, model, *, K1=1.0, K2=50.0, K3=None, K4, sample_time=0.002, P=None, derivatives="analytic"):
+    def __init__(self, model, *, K1=1.0, K2=50.0, K3=None, K4, sample_time=0.002, P=None, derivatives="analytic",
+                 compiled: bool | None = None):
         super().__init__(model, K1=K1, K2=K2, K3=model.stiffness if K3 is None else K3, K4=K4,
-                         sample_time=sample_time, P=P, derivatives=derivatives)
+                         sample_time=sample_time, P=P, derivatives=derivatives, compiled=compiled)
+
+    def _kernel_gains(self):
+        Ks, z = self.Ks, np.zeros(self.n)
+        return np.array([self.Jm / Ks, self.Dm / Ks, self.K4 / Ks, self.Jm / Ks**2, z, z]), False
 
     def __call__(self, t, y, ref):
         q1, v1, q2, v2 = y.q1, y.v1, y.q2, y.v2
-        th, dth, ddth, _, s, e = self.theta_d_derivatives(ref, q1, v1, q2, v2, self.P)
+        twin = self._kernel()
+        if twin is not None:  # the whole sample below, compiled
+            u, th, ek, V = twin.full_state(ref, q1, v1, q2, v2)
+            self._log = {"theta_d": th, "V": np.array([V]), "e_ktheta": ek}
+            return u
+        th, dth, ddth, _, s, e, M = self._theta_all(ref, q1, v1, q2, v2, self.P, mass=True)
         Ks, K1 = self.Ks, self.K1
         theta, dtheta = Ks * q2, Ks * v2
         e_th = theta - th
@@ -271,8 +397,8 @@ class FullStateTracking(_Tracking):
         s_th = dtheta - qr_th_dot
         u = self.Jm / Ks * qr_th_ddot + self.Dm / Ks * qr_th_dot - self.K4 / Ks * s_th + (th - Ks * ref.q)
         ek = e_th / Ks
-        M = self.links.mass(q1)
-        V = 0.5 * (s @ M @ s + s_th @ (self.Jm / Ks**2 * s_th) + (e - ek) @ (Ks * (e - ek)))
+        d = e - ek
+        V = 0.5 * ((_quad(M, s) + float((s_th * (self.Jm / Ks**2 * s_th)).sum())) + float((d * (Ks * d)).sum()))
         self._log = {"theta_d": th, "V": np.array([V]), "e_ktheta": ek}
         return u
 
@@ -319,6 +445,11 @@ class ObserverTracking(_Tracking):
         Keywords of the default observer that override the gains of thesis 5.7 (``Q`` [N m s/rad],
         ``lambda1`` [rad/s], ``gamma1`` [1/s], ``gamma2`` [1/s²]; see :func:`thesis_observer_gains`).
         Unused when ``observer`` is given.
+    compiled : bool, optional
+        Compute θd, θ̇d, θ̈d and M̂ in the compiled kernel (module docstring; the
+        default observer gets the same setting; bitwise identical to the Python
+        path). None (default): when :func:`flexarm.native.enabled` and the kernel builds (else one warning and
+        the Python path), decided at the first sample after each ``reset``; False: the Python path.
     """
 
     measures = frozenset({"q2", "v2", "a2"})
@@ -350,14 +481,16 @@ class ObserverTracking(_Tracking):
         return law
 
     def __init__(self, model, *, K1=1.0, K2=50.0, K3, K4, observer=None, sample_time=0.002, P=None,
-                 derivatives="analytic", acceleration_feedback: float = 1.0, observer_gains=None):
-        super().__init__(model, K1=K1, K2=K2, K3=K3, K4=K4, sample_time=sample_time, P=P, derivatives=derivatives)
+                 derivatives="analytic", acceleration_feedback: float = 1.0, observer_gains=None,
+                 compiled: bool | None = None):
+        super().__init__(model, K1=K1, K2=K2, K3=K3, K4=K4, sample_time=sample_time, P=P, derivatives=derivatives,
+                         compiled=compiled)
         kappa = float(acceleration_feedback)
         if not (np.isfinite(kappa) and 0.0 <= kappa <= 1.0):
             raise ConfigError(f"acceleration_feedback must be in [0, 1], got {acceleration_feedback!r}")
         self.kappa = kappa
         if observer is None:
-            observer = SlidingObserver(model, sample_time=sample_time, P=self.P,
+            observer = SlidingObserver(model, sample_time=sample_time, P=self.P, compiled=compiled,
                                        **thesis_observer_gains(model, observer_gains))
         if not set(observer.measures) <= set(self.measures):
             raise ConfigError(f"observer must be motor-only, it measures {sorted(observer.measures)}")
@@ -374,16 +507,26 @@ class ObserverTracking(_Tracking):
     def _parameters(self):
         return self.P, None
 
-    def _adapt(self, Y, s):
+    def _adapt(self, Y, s, w=None):
         pass
+
+    def _kernel_gains(self):
+        Ks, kappa = self.Ks, self.kappa
+        return (np.array([self.Dm / Ks, self.K3, self.K4, kappa * self.Jm, (1.0 - kappa) * self.Jm / Ks,
+                          self.Dm + self.K4]), kappa != 1.0)
 
     def __call__(self, t, y, ref):
         obs = self.observer
+        if obs._init and type(obs).update is SlidingObserver.update and not self._moving():
+            obs_twin = obs._kernel()
+            twin = self._kernel() if obs_twin is not None else None
+            if twin is not None:  # the observer's update and the whole sample below, compiled
+                return self._compiled_sample(obs, obs_twin, twin, y, ref)
         est = obs.update(t, y, self._u_held)  # data up to t_k, the torque held over [t_{k-1}, t_k)
         x1h, x2h = est.q1, est.v1
         P, dP = self._parameters()
         q2, v2 = y.q2, y.v2
-        th, dth, ddth, Y, s, e = self.theta_d_derivatives(ref, x1h, x2h, q2, v2, P, dP)
+        th, dth, ddth, Y, s, e, M = self._theta_all(ref, x1h, x2h, q2, v2, P, dP, mass=True)
         Ks = self.Ks
         ek = q2 - th / Ks
         dek = v2 - dth / Ks
@@ -392,11 +535,35 @@ class ObserverTracking(_Tracking):
             u = u + (1.0 - self.kappa) * self.Jm / Ks * ddth
         self._u_held = u
         w = obs.velocity_error_surrogate()
-        M = self.links.mass(x1h)
-        V = 0.5 * (s @ M @ s + w @ M @ w + ek @ ((self.Dm + self.K4) * ek) + (e - ek) @ (Ks * (e - ek)))
+        d = e - ek
+        V = 0.5 * (((_quad(M, s) + _quad(M, w)) + float((ek * ((self.Dm + self.K4) * ek)).sum()))
+                   + float((d * (Ks * d)).sum()))
         self._log = {"q1_hat": x1h, "v1_hat": x2h, "q1c": est.extra["q1c"], "theta_d": th, "e_ktheta": ek,
                      "V": np.array([V])}
-        self._adapt(Y, s)
+        self._adapt(Y, s, w)
+        return u
+
+    def _moving(self) -> bool:
+        """θd's parameters move along the differentiation path (an adaptive law's Y_d P̂̇ term)."""
+        return False
+
+    def _compiled_sample(self, obs, obs_twin, twin, y, ref):
+        """``__call__`` after the observer's first sample, in one compiled call (the same arithmetic; the
+        observer twin was synced before ``_parameters``, as ``obs.update`` runs before it on the Python path)."""
+        if self.adaptive:
+            self._parameters()  # (sets self.links to P̂)
+            twin.sync(self.links)
+        obs.u_prev = np.array(self._u_held, dtype=float)
+        tau_s = obs._filtered_spring_torque(y)
+        prev, x1h, x2h, q1c, count, zeta, u, th, ek, s, w, V, Y = twin.observer_law(
+            obs_twin, obs._prev, y.q2, y.v2, y.a2, obs.u_prev, tau_s, obs.x1_hat, obs.x2_hat, ref, self.adaptive)
+        obs._prev, obs.x1_hat, obs.x2_hat, obs.q1c = prev, x1h, x2h, q1c
+        obs.evaluations += count
+        if obs_twin.robust:
+            obs.last_zeta = obs_twin.last_zeta = zeta
+        self._u_held = u
+        self._log = {"q1_hat": x1h, "v1_hat": x2h, "q1c": q1c, "theta_d": th, "e_ktheta": ek, "V": np.array([V])}
+        self._adapt(Y, s, w)
         return u
 
     def memory(self):
@@ -570,6 +737,11 @@ class AdaptiveObserverTracking(ObserverTracking):
     differentiate_estimate : bool
         Include the Y_d P̂̇ term (the last step's rate of P̂) in the analytic θ̇d, θ̈d (default True); False
         treats P̂ as constant.
+    compiled : bool, optional
+        Compute θd, θ̇d, θ̈d and M̂ in the compiled kernel (module docstring; with a differentiated estimate,
+        P̂̇ ≠ 0, the Python path; the default observer gets the same setting). None (default): when
+        :func:`flexarm.native.enabled` and the kernel builds (else one warning and the Python path), decided at
+        the first sample after each ``reset``; False: the Python path.
     """
 
     adaptive = True
@@ -666,7 +838,7 @@ class AdaptiveObserverTracking(ObserverTracking):
                  observer_follows_estimate: bool = False, configurations=None, rho=None, observer_gains=None,
                  adaptation_velocity: str = "observer", adapt_on_surface: bool = False, min_inertia=None,
                  consistency_configurations=None, prediction_gain: float = 0.0, differentiate_estimate: bool = True,
-                 scales=None):
+                 scales=None, compiled: bool | None = None):
         lo, hi = parameter_box(model, lower, upper)
         P0 = np.asarray(P0, dtype=float)
         if P0.shape != lo.shape or not np.all(np.isfinite(P0)):
@@ -723,10 +895,10 @@ class AdaptiveObserverTracking(ObserverTracking):
             if rho is None:
                 rho = robust_bounds(model, lo, hi, P_model=None if observer_follows_estimate else P0,
                                     configurations=configurations)
-            observer = RobustSlidingObserver(model, sample_time=sample_time, P=P0, rho=rho,
+            observer = RobustSlidingObserver(model, sample_time=sample_time, P=P0, rho=rho, compiled=compiled,
                                              **thesis_observer_gains(model, observer_gains))
         super().__init__(model, K1=K1, K2=K2, K3=K3, K4=K4, observer=observer, sample_time=sample_time, P=P0,
-                         derivatives=derivatives, acceleration_feedback=acceleration_feedback)
+                         derivatives=derivatives, acceleration_feedback=acceleration_feedback, compiled=compiled)
         self.P0 = P0.copy()
         self.P_hat = P0.copy()
         self.follow = bool(observer_follows_estimate)
@@ -787,6 +959,9 @@ class AdaptiveObserverTracking(ObserverTracking):
     def _to_parameters(self, c):
         return c if self._basis is None else self._basis @ c
 
+    def _moving(self) -> bool:
+        return self.differentiate_estimate and bool(np.any(self._dP))
+
     def _parameters(self):
         self.links.set(self.P_hat)
         if self.follow:
@@ -805,22 +980,23 @@ class AdaptiveObserverTracking(ObserverTracking):
                 return False
         return True
 
-    def _adapt(self, Y, s):
+    def _adapt(self, Y, s, w=None):
         self._log["P_hat"] = self.P_hat.copy()
         if self._basis is not None:
             self._log["scales"] = self._c.copy()
         obs = self.observer
-        w = obs.velocity_error_surrogate()
+        if w is None:  # (the compiled sample hands over the same w)
+            w = obs.velocity_error_surrogate()
         if self.adaptation_velocity == "surface":  # x2 = x̂2 + Λ1 sgn(x̃1) on the sliding surface (Remark 5.4.1)
             s = s + w
         if self.prediction_gain:  # composite term: w ≈ x̃2 ≈ Q⁻¹ Y (P̂ - P) (observer following P̂)
             s = s + self.prediction_gain * w
-        if self.adapt_on_surface and np.any(np.abs(obs.q1c - obs.x1_hat) >= obs.phi):
+        if self.adapt_on_surface and (np.abs(obs.q1c - obs.x1_hat) >= obs.phi).any():
             self._dP = np.zeros_like(self.P_hat)  # off the surface ŝ_q is no estimate of s_q: hold P̂
             self._dc = np.zeros_like(self._c)
             return
         g = Y.T @ s if self._basis is None else self._basis.T @ (Y.T @ s)  # Y_dᵀ ŝ_q, or Bᵀ Y_dᵀ ŝ_q
-        new = np.clip(self._c + self.T * (-self.gamma * g), self._c_lo, self._c_hi)  # (5.5.10), projected
+        new = np.minimum(np.maximum(self._c + self.T * (-self.gamma * g), self._c_lo), self._c_hi)  # (5.5.10), clipped
         if self.min_inertia is not None and self._basis is None:  # keep M̂ positive definite (shorter steps)
             step = new - self._c
             for _ in range(4):

@@ -202,10 +202,11 @@ class RobustSlidingObserver(SlidingObserver):
 
     def zeta(self, x2h, x1, theta) -> float:
         """ζ(x̂2, x1, θ) of (5.5.6) (with ρ3λ1² for the print's λ1²)."""
-        r0, r1, r2, r3 = self.rho
-        v, lam = math.sqrt(float(x2h @ x2h)), self.lam
+        r0, r1, r2, r3 = (float(r) for r in self.rho)
+        v, lam = math.sqrt(float((x2h * x2h).sum())), self.lam  # numpy's pairwise sums (the compiled kernel's)
         f = self.Ks * x1 - theta
-        return r3 * v * v + (r2 + 2 * r3 * lam) * v + r1 * math.sqrt(float(f @ f)) + r0 + r2 * lam + r3 * lam * lam
+        fn = math.sqrt(float((f * f).sum()))
+        return r3 * v * v + (r2 + 2 * r3 * lam) * v + r1 * fn + r0 + r2 * lam + r3 * lam * lam
 
     def extra_acceleration(self, x1, x2h, theta, w):
         """t of (5.5.7) with the surrogate w for x̃2 and a boundary layer (module docstring)."""
@@ -216,8 +217,11 @@ class RobustSlidingObserver(SlidingObserver):
         if z == 0.0:
             return None
         delta = self.t_layer * z * self.layer_time
-        return z * w / (math.sqrt(float(w @ w)) + delta)
+        return z * w / (math.sqrt(float((w * w).sum())) + delta)
 
     def set_parameters(self, P) -> None:
         """Use other link parameters in β̂, M̂ (e.g. the adaptive estimate)."""
         self.links.set(P)
+
+
+SlidingObserver._COMPILED_EXTRAS.add(RobustSlidingObserver.extra_acceleration)

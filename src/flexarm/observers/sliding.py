@@ -45,18 +45,31 @@ Digital implementation (the thesis does not say; this is the choice made here):
   the SCARA, fed straight into θd and its derivative. The layer also makes the one-period map
   differentiable, which :func:`flexarm.analysis.sampled_stability` needs. Default τ_b = T/4 with
   4 substeps (h/τ_b = 1, well inside RK4's stability region together with Γ1).
+* Compiled kernel (``compiled``, default: when :func:`flexarm.native.enabled`): ``update`` runs in C++
+  (:mod:`flexarm.observers._native`, ``_sliding.cpp``) with the same arithmetic in the same order,
+  bitwise identical to this module's Python path, which stays the reference. No matrix-vector product
+  is formed (a BLAS product sums in an order, with FMA, that the C++ cannot reproduce): see the next item.
 * Generic over any URDF: every M⁻¹(·) is one ABA call (:meth:`flexarm.dynamics.ParameterizedDynamics.forward`)
   on a model whose inertias realise the (estimated) base parameters, never an explicit inverse. Λ2 sgn and β
   are combined into one ABA solve:
   x̂̇2 = Γ2 x̃1 + ABA(x1, x̂2, θ - Ks x1 - D x̂2 + (Q - D) w - C(x1, x̂2) w), w = Λ1 sat(x̃1/φ).
+  Pinocchio's C is the Christoffel form, so Q(v, w) = C(q, v) w is symmetric and bilinear and
+  C(v) v + C(v) w = c(v + w/2) - ¼ c(w) with the velocity product c(x) = C(q, x) x (a zero-gravity RNEA,
+  :meth:`LinkModel.velocity_product`). Hence the same x̂̇2 (to round-off) without the Coriolis matrix:
+  x̂̇2 = Γ2 x̃1 + ABA(x1, x̂2 + w/2, θ - Ks x1 + Q w - D(w + x̂2) + ¼ c(w)): one ABA and one RNEA per
+  evaluation instead of the O(n²) Coriolis matrix and a product (a third less work on the 7-DOF panda).
 """
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 import scipy.signal
 
+from flexarm import native
 from flexarm.errors import ConfigError
+from flexarm.observers import _native
 from flexarm.protocols import StateObserver
 from flexarm.signals import Estimate, Measurement
 from flexarm.validation import check_sample_time, per_joint
@@ -87,9 +100,17 @@ class LinkModel:
         self.base = model.arm.base_parameters(drop_zero=True)
         self.r = self.base.size
         self.n = model.n
-        self.dynamics = self.arm.parameterized()  # M, C, G, ABA of these kinematics for the realised π
+        self._dynamics = self.arm.parameterized()  # M, C, G, ABA of these kinematics for the realised π
+        self._pending = False  # a realised π not yet written into the Pinocchio model (see ``dynamics``)
+        self._gravity = self._dynamics.model.gravity.copy()
+        self._no_gravity = self._gravity.copy()
+        self._no_gravity.linear = np.zeros(3)
+        self._no_gravity.angular = np.zeros(3)
+        self._zero = np.zeros(self.n)
         self._pi0 = np.array(self.arm.pi, dtype=float)
         self._Kpinv = np.linalg.pinv(self.base.K)
+        self._Kpi0 = self.base.K @ self._pi0
+        self._shape = (self.r + self.n,)
         self.P = None
         self.set(self.nominal() if P is None else P)
 
@@ -110,26 +131,50 @@ class LinkModel:
     def set(self, P) -> None:
         """Realise P1 = [π_b; D] (shape (r + n,))."""
         P = np.asarray(P, dtype=float)
-        if P.shape != (self.size,) or not np.all(np.isfinite(P)):
+        if P.shape != self._shape or not np.isfinite(P).all():
             raise ConfigError(f"P has shape {P.shape}, expected ({self.size},) = {list(self.names)}; finite")
-        if self.P is not None and np.array_equal(P, self.P):
+        if self.P is not None and not (P != self.P).any():  # (an adaptive law calls this every sample)
             return
-        pi = self._pi0 + self._Kpinv @ (P[:self.r] - self.base.K @ self._pi0)
-        self.dynamics.set_inertial(pi)
+        pi = self._pi0 + self._Kpinv @ (P[:self.r] - self._Kpi0)
+        self.pi = pi  # the realised inertial vector (10 per body), what a compiled twin loads
+        self._pending = True  # written into the Pinocchio model when the Python dynamics is next used
         self.P = P.copy()
         self.D = P[self.r:].copy()
 
     # ------------------------------------------------------------------ dynamics with these parameters
     # (RigidArm.parameterized: Pinocchio on a private model copy, fresh arrays)
+    @property
+    def dynamics(self):
+        """The :class:`~flexarm.dynamics.ParameterizedDynamics` with the realised π of :attr:`P` (written
+        into its model on first use after :meth:`set`: a law whose compiled kernel does the dynamics never
+        pays for it)."""
+        if self._pending:
+            self._dynamics.set_inertial(self.pi)
+            self._pending = False
+        return self._dynamics
+
+    def velocity_product(self, q, v) -> np.ndarray:
+        """c(q, v) = C(q, v) v [N m], the velocity terms alone: RNEA(q, v, 0) with gravity switched off."""
+        dyn = self.dynamics
+        model = dyn.model
+        model.gravity = self._no_gravity
+        try:
+            return dyn.inverse(q, v, self._zero)
+        finally:
+            model.gravity = self._gravity
+
     def forward(self, q, v, tau) -> np.ndarray:
         """M⁻¹(τ - C(q, v) v - G - D v) by ABA."""
         return self.dynamics.forward(q, v, tau - self.D * v)
 
     def slotine_li(self, q, v, a, v_ref) -> np.ndarray:
         """M a + C(q, v) v_ref + G + D v_ref = Y_d P1 (the regressor's Slotine-Li form) without forming
-        Y_d: RNEA(q, v, a) + C(q, v)(v_ref - v) (Pinocchio's C is the Christoffel form, so C(q, v) w is the
-        bilinear term Y_d's polarisation builds)."""
-        return self.dynamics.slotine_li(q, v, a, v_ref) + self.D * v_ref
+        Y_d. Pinocchio's C is the Christoffel form, so C(q, v) v_ref is symmetric and bilinear (the term Y_d's
+        polarisation builds) and M a + C(q, v) v_ref + G = RNEA(q, (v + v_ref)/2, a) - c(q, (v - v_ref)/2) with the
+        velocity product c (:meth:`velocity_product`): two RNEA passes, no Coriolis matrix, no matrix-vector
+        product (the compiled tracking kernel does the same)."""
+        return (self.dynamics.inverse(q, 0.5 * (v + v_ref), a) - self.velocity_product(q, 0.5 * (v - v_ref))) \
+            + self.D * v_ref
 
     def coriolis(self, q, v) -> np.ndarray:
         """C(q, v) (n, n) with these parameters."""
@@ -173,6 +218,12 @@ class SlidingObserver(StateObserver):
         q1c = q2 - Ks⁻¹τ̂s. This filters the noisy computed acceleration *together with* the torque it
         must cancel, so the filter's lag acts on the (slow, physical) spring torque only; a filter on q̈2c
         alone (the sensors' ``filters={"a2": ...}``) lags q̈2c behind the held u and destabilises the loop.
+    compiled : bool, optional
+        Run ``update`` in the compiled kernel (:mod:`flexarm.observers._native`; bitwise identical to the
+        Python path). None (default): when :func:`flexarm.native.enabled` (``FLEXARM_NATIVE`` not 0) and
+        the kernel builds (else one warning and the Python path); False: always the Python path. Decided at
+        the first ``update`` after each ``reset``. Subclasses that override ``rhs``, ``injection`` or
+        ``extra_acceleration`` run the Python path.
     """
 
     measures = frozenset({"q2", "v2", "a2"})
@@ -201,7 +252,8 @@ class SlidingObserver(StateObserver):
         return cls(model, sample_time=sample_time, **gains, **options)
 
     def __init__(self, model, Q=30.0, lambda1=(0.01, 0.1), gamma1=200.0, gamma2=100.0, *, sample_time=0.002,
-                 P=None, substeps: int = 4, layer_time=None, x1_offset=None, x2_offset=None, torque_filter=None):
+                 P=None, substeps: int = 4, layer_time=None, x1_offset=None, x2_offset=None, torque_filter=None,
+                 compiled: bool | None = None):
         self.model = model
         n = self.n = model.n
         self.Q = _gain(Q, model, "Q")
@@ -216,6 +268,8 @@ class SlidingObserver(StateObserver):
         self._hermite = np.stack([2 * sj**3 - 3 * sj**2 + 1, sj**3 - 2 * sj**2 + sj, -2 * sj**3 + 3 * sj**2,
                                   sj**3 - sj**2], axis=1)  # h00, h10, h01, h11
         self._quadratic = np.stack([np.ones_like(sj), sj - 1.0, (sj - 1.0) ** 2], axis=1)
+        # per instant: τ = s - 1, τ², h00, h10, h01, h11 (x1 = (a + τ b) + τ² c; the compiled kernel's table too)
+        self._coef = np.ascontiguousarray(np.column_stack([self._quadratic[:, 1:], self._hermite]))
         tau_b = self.T / 4 if layer_time is None else layer_time
         if not (np.isfinite(tau_b) and tau_b >= 0):
             raise ConfigError(f"layer_time must be finite and >= 0 [s], got {layer_time!r}")
@@ -239,6 +293,11 @@ class SlidingObserver(StateObserver):
         self.u_prev = np.zeros(n)
         self.q1c = np.zeros(n)
         self.evaluations = 0
+        if compiled not in (None, True, False):
+            raise ConfigError(f"compiled must be None, True or False, got {compiled!r}")
+        self.compiled = compiled
+        self._twin = None
+        self._twin_decided = False
 
     # ------------------------------------------------------------------ pieces
     def link_position(self, y: Measurement, u_held) -> np.ndarray:
@@ -260,16 +319,15 @@ class SlidingObserver(StateObserver):
 
             x̂̇1 = Γ1 x̃1 + w + x̂2,   x̂̇2 = Γ2 x̃1 + M̂⁻¹(θ - Ks x1 - Ĉ(x1, x̂2) x̂2 - Ĝ - D̂ x̂̇1' + (Q - Ĉ) w),
 
-        with x̃1 = x1 - x̂1, w the injection and x̂̇1' = w + x̂2: β + M⁻¹θ + Λ2 w in one ABA."""
+        with x̃1 = x1 - x̂1, w the injection and x̂̇1' = w + x̂2: β + M⁻¹θ + Λ2 w in one ABA, evaluated as
+        Γ2 x̃1 + ABA(x1, x̂2 + w/2, θ - Ks x1 + Q w - D̂ x̂̇1' + ¼ ĉ(x1, w)) (module docstring)."""
         lm = self.links
         xt = x1 - x1h
         w = self.injection(xt)
         wv = w + x2h
-        dyn = lm.dynamics
-        Cw = dyn.coriolis(x1, x2h).dot(w)
-        tau = theta - self.Ks * x1 + self.Q * w - Cw - lm.D * wv
+        tau = (((theta - self.Ks * x1) + self.Q * w) - lm.D * wv) + 0.25 * lm.velocity_product(x1, w)
         self.evaluations += 1
-        dx2 = self.G2 * xt + dyn.forward(x1, x2h, tau)
+        dx2 = self.G2 * xt + lm.dynamics.forward(x1, x2h + 0.5 * w, tau)
         extra = self.extra_acceleration(x1, x2h, theta, w)
         return self.G1 * xt + wv, dx2 if extra is None else dx2 + extra
 
@@ -289,8 +347,45 @@ class SlidingObserver(StateObserver):
 
     # ------------------------------------------------------------------ protocol
     def reset(self) -> None:
-        """Forget the run: the next ``update`` initialises x̂ from its motor sample."""
+        """Forget the run: the next ``update`` initialises x̂ from its motor sample (and decides again
+        whether the compiled kernel is used, see ``compiled``)."""
         self._init = False
+        self._twin_decided = False
+
+    #: the ``extra_acceleration`` methods the compiled kernel reproduces (RobustSlidingObserver adds its own)
+    _COMPILED_EXTRAS: ClassVar[set] = set()
+
+    def _kernel(self):
+        """The compiled twin to use (parameters synced with ``self.links``), or None for the Python path."""
+        if not self._twin_decided:
+            self._twin_decided = True
+            self._twin = None
+            cls = type(self)
+            if (self.compiled is not False and native.enabled() and cls.rhs is SlidingObserver.rhs
+                    and cls.injection is SlidingObserver.injection and cls.extra_acceleration in self._COMPILED_EXTRAS
+                    and _native.supports(self.links)):
+                self._twin = _native.twin(_native.ObserverTwin, self)
+        twin = self._twin
+        if twin is not None:
+            twin.sync(self.links)
+        return twin
+
+    def __getstate__(self):
+        """Copies and pickles leave the compiled twin behind (the copy builds its own when it runs)."""
+        state = self.__dict__.copy()
+        state["_twin"], state["_twin_decided"] = None, False
+        return state
+
+    def _filtered_spring_torque(self, y: Measurement):
+        """The low-passed mean spring torque τ̂s = u - Jm q̈2c - Dm q̇2 (5.2.5) of this interval (advancing the
+        filter), or None without ``torque_filter`` (then ``update`` computes it unfiltered)."""
+        if self._sos is None:
+            return None
+        n, T = self.n, self.T
+        q20 = self._prev[:n]
+        tau_s = self.u_prev - self.Jm * y.a2 - self.Dm * (y.q2 - q20) / T
+        out, self._zi = scipy.signal.sosfilt(self._sos, tau_s[None, :], axis=0, zi=self._zi)
+        return out[0]
 
     def update(self, t: float, y: Measurement, u) -> Estimate:
         """Advance the observer from the previous sample to this one (:class:`flexarm.protocols.StateObserver`).
@@ -321,11 +416,19 @@ class SlidingObserver(StateObserver):
         q21, v21 = y.q2, y.v2
         # interval averages over [t_{k-1}, t_k]: the motor equation with the held u(k-1) holds exactly on
         # average, with the mean acceleration = the backward difference a2 and the mean velocity the chord
+        tau_s = self._filtered_spring_torque(y)
+        twin = self._kernel()
+        if twin is not None:  # the same arithmetic as below, compiled
+            prev, x1h, x2h, q1c, count = twin.update(self._prev, q21, v21, y.a2, self.u_prev, tau_s, self.x1_hat,
+                                                     self.x2_hat)
+            self.evaluations += count
+            if twin.robust:
+                self.last_zeta = twin.last_zeta
+            self.x1_hat, self.x2_hat, self.q1c, self._prev = x1h, x2h, q1c, prev
+            return Estimate(x1h.copy(), x2h.copy(), {"q1c": q1c.copy()})
         avg_q2 = 0.5 * (q20 + q21) + T * (v20 - v21) / 12.0  # exact for the cubic Hermite q2
-        tau_s = self.u_prev - self.Jm * y.a2 - self.Dm * (q21 - q20) / T  # mean spring torque (5.2.5)
-        if self._sos is not None:
-            out, self._zi = scipy.signal.sosfilt(self._sos, tau_s[None, :], axis=0, zi=self._zi)
-            tau_s = out[0]
+        if tau_s is None:
+            tau_s = self.u_prev - self.Jm * y.a2 - self.Dm * (q21 - q20) / T  # mean spring torque (5.2.5)
         A3 = avg_q2 - tau_s / self.Ks
         # quadratic p(τ) (τ = (t - t_k)/T) with the last three interval averages A1, A2, A3
         c = 0.5 * ((A3 - A2) - (A2 - A1))
@@ -334,8 +437,10 @@ class SlidingObserver(StateObserver):
         q1c = a
         # the inputs at the 2m + 1 RK4 instants s_j = j / 2m of [t_{k-1}, t_k], all at once:
         # x1 = p(s - 1) = a + b τ + c τ² (τ = s - 1), θ = Ks q2 with q2 the cubic Hermite of (q2, T q̇2)
-        X1 = self._quadratic @ np.stack((a, b, c))
-        TH = self.Ks * (self._hermite @ np.stack((q20, T * v20, q21, T * v21)))
+        # (elementwise, in the compiled kernel's order)
+        C = self._coef
+        X1 = (a + C[:, 0:1] * b) + C[:, 1:2] * c
+        TH = self.Ks * (((C[:, 2:3] * q20 + C[:, 3:4] * (T * v20)) + C[:, 4:5] * q21) + C[:, 5:6] * (T * v21))
         x1h, x2h = self.x1_hat, self.x2_hat
         h = T / m
         for i in range(m):
@@ -377,3 +482,6 @@ class SlidingObserver(StateObserver):
         if self._zi is not None:
             self._zi = z[6 * n:6 * n + self._zi.size].reshape(self._zi.shape).copy()
         self._init = True
+
+
+SlidingObserver._COMPILED_EXTRAS.add(SlidingObserver.extra_acceleration)

@@ -1,0 +1,221 @@
+"""The compiled chapter-5 kernels (flexarm.observers._native) against the Python reference path.
+
+Bit-identical, asserted with ``np.array_equal`` throughout. The Python paths are written in the kernels'
+order (every matrix-vector product and squared norm as numpy's pairwise sum of the elementwise products,
+the RK4 instants' inputs and the reference's Taylor shift elementwise, left to right), the kernels are
+compiled without FMA contraction and call the same Pinocchio algorithms (ABA, RNEA, the Coriolis matrix,
+CRBA). A tolerance would not do for the laws in any case: the analytic θ̈d is a central difference of
+step 1e-4 s, which turns a round-off difference of θd into one 1e8 times larger.
+
+Covered: the observer's update over recorded motions on the thesis SCARA and the 7-DOF panda (plain, the
+robust term with ρ ≠ 0, the literal sgn, the torque filter), memory()/set_memory() and copies, and
+closed-loop runs of the three laws of chapter 5 with their default constructions (``simulate``) compiled
+vs ``compiled = False`` vs ``FLEXARM_NATIVE=0``. No timings (benchmarks/bench_laws.py).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from flexarm import native
+from flexarm.control import registry
+from flexarm.flexjoint import thesis
+from flexarm.observers import RobustSlidingObserver, SlidingObserver, _native
+from flexarm.scenarios.baselines import flexible_panda
+from flexarm.sim import LowPass, simulate
+from flexarm.sim.loop import measurement
+from flexarm.trajectories import rest_to_rest
+
+T = 0.001
+LAWS = ("tracking_full_state", "tracking_observer", "tracking_adaptive")
+
+
+@pytest.fixture(scope="module")
+def kernels():
+    """The compiled kernels' library (the test is skipped where it cannot be built or is disabled)."""
+    lib = _native.library() if native.enabled() else None
+    if lib is None:
+        pytest.skip("compiled sliding observer kernels unavailable (no compiler/headers, or FLEXARM_NATIVE=0)")
+    return lib
+
+
+@pytest.fixture(scope="module")
+def arms():
+    scara = thesis.scara2()
+    q0 = np.array([0.3, 0.9])
+    panda, p0 = flexible_panda()
+    return {"scara2": (scara, rest_to_rest(q0, q0 + np.array([0.4, -0.5]), 0.4, order=9)),
+            "panda": (panda, rest_to_rest(p0, p0 + 0.3 * np.array([1, -1, 1, -1, 1, -1, 1]), 0.4, order=9))}
+
+
+def _compiled(law, flag):
+    """Set ``compiled`` on a law and its observer (honoured from the next reset)."""
+    law.compiled = flag
+    if hasattr(law, "observer"):
+        law.observer.compiled = flag
+    return law
+
+
+@pytest.fixture(scope="module")
+def recordings(arms, kernels):
+    """Per arm: the motor measurements and held torques of a closed-loop run of the observer law (Python path)."""
+    out = {}
+    for name, (plant, ref) in arms.items():
+        law = _compiled(registry.get("tracking_observer").default(plant, sample_time=T, reference=ref), False)
+        res = simulate(plant, law, ref, sample_time=T, duration=0.25)
+        ys = [measurement(k * T, {s: res.y[s][k] for s in ("q2", "v2", "a2")}, "replay") for k in range(len(res.t))]
+        held = np.vstack([np.zeros(plant.n), res.u[:-1]])  # u(k-1) at sample k
+        out[name] = (plant, ys, held)
+    return out
+
+
+def _observers(plant, kind):
+    if kind == "plain":
+        cls, extra = SlidingObserver, {}
+    elif kind == "robust":
+        cls, extra = RobustSlidingObserver, {"rho": (0.5, 0.2, 0.3, 0.05)}
+    elif kind == "sgn":
+        cls, extra = SlidingObserver, {"layer_time": 0.0, "substeps": 3}
+    else:
+        cls, extra = SlidingObserver, {"torque_filter": LowPass(2, 0.4)}
+    lam = 0.05 if plant.n > 2 else (0.01, 0.1)
+    return [cls(plant, Q=30.0, lambda1=lam, gamma1=200.0, gamma2=100.0, sample_time=T, compiled=flag, **extra)
+            for flag in (True, False)]
+
+
+def _replay(obs, ys, held):
+    out = []
+    for k, (y, u) in enumerate(zip(ys, held, strict=True)):
+        e = obs.update(k * T, y, u)
+        out.append(np.concatenate([e.q1, e.v1, e.extra["q1c"], obs.memory()]))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("kind", ["plain", "robust", "sgn", "filter"])
+@pytest.mark.parametrize("arm", ["scara2", "panda"])
+def test_observer_update_is_bit_identical(recordings, arm, kind):
+    plant, ys, held = recordings[arm]
+    fast, slow = _observers(plant, kind)
+    a, b = _replay(fast, ys, held), _replay(slow, ys, held)
+    assert fast._twin is not None and slow._twin is None
+    assert np.all(np.isfinite(a))
+    assert np.array_equal(a, b), f"max |diff| {np.abs(a - b).max():.3g}"
+    assert fast.evaluations == slow.evaluations == 4 * fast.m * (len(ys) - 1)
+    if kind == "robust":
+        assert fast.last_zeta == slow.last_zeta > 0.0
+
+
+def test_observer_rhs_kernel_matches(kernels, recordings):
+    """One evaluation of (5.4.2) by the kernel (fso_rhs) equals SlidingObserver.rhs at random inputs."""
+    plant, _, _ = recordings["panda"]
+    obs, _ = _observers(plant, "robust")
+    twin = _native.ObserverTwin(kernels, obs)
+    twin.sync(obs.links)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        x1, th, x1h, x2h = (rng.standard_normal(plant.n) for _ in range(4))
+        th = plant.stiffness * (x1 + 1e-3 * th)
+        d1, d2 = twin.rhs(x1, th, x1h, x2h)
+        p1, p2 = obs.rhs(x1, th, x1h, x2h)
+        assert np.array_equal(d1, p1) and np.array_equal(d2, p2)
+
+
+def test_memory_rerun_and_copies_are_deterministic(recordings):
+    """The sampled-data check perturbs memory() and reruns update: the compiled path keeps no state of its own;
+    copies build their own twin."""
+    plant, ys, held = recordings["panda"]
+    fast, slow = _observers(plant, "robust")
+    for k in range(40):
+        fast.update(k * T, ys[k], held[k])
+    z = fast.memory()
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        zp = z + 1e-6 * rng.standard_normal(z.size)
+        fast.set_memory(zp)
+        slow.set_memory(zp)
+        e1 = fast.update(40 * T, ys[40], held[40])
+        fast.set_memory(zp)
+        e2 = fast.update(40 * T, ys[40], held[40])
+        e3 = slow.update(40 * T, ys[40], held[40])
+        for e in (e2, e3):
+            assert np.array_equal(e1.q1, e.q1) and np.array_equal(e1.v1, e.v1)
+    fast.set_memory(z)
+    for clone in (copy.copy(fast), copy.deepcopy(fast)):
+        e = clone.update(40 * T, ys[40], held[40])
+        fast.set_memory(z)
+        ref = fast.update(40 * T, ys[40], held[40])
+        assert clone._twin is not None and clone._twin is not fast._twin
+        assert np.array_equal(e.q1, ref.q1) and np.array_equal(e.v1, ref.v1)
+
+
+def test_parameters_follow_the_link_model(recordings):
+    """set_parameters (an observer following P̂) reaches the compiled twin."""
+    plant, ys, held = recordings["scara2"]
+    fast, slow = _observers(plant, "robust")
+    P = fast.links.nominal() * np.r_[np.full(fast.links.r, 1.2), np.full(plant.n, 0.8)]
+    out = []
+    for obs in (fast, slow):
+        rows = []
+        for k in range(60):
+            if k == 30:
+                obs.set_parameters(P)
+            e = obs.update(k * T, ys[k], held[k])
+            rows.append(np.concatenate([e.q1, e.v1]))
+        out.append(np.array(rows))
+    assert np.array_equal(out[0], out[1])
+    assert not np.array_equal(out[0][35:], _replay(_observers(plant, "robust")[1], ys[:60], held[:60])[35:, :4])
+
+
+@pytest.mark.parametrize("law_name", LAWS)
+@pytest.mark.parametrize("arm", ["scara2", "panda"])
+def test_closed_loop_runs_are_bit_identical(arms, kernels, monkeypatch, arm, law_name):
+    plant, ref = arms[arm]
+    spec = registry.get(law_name)
+    duration = 0.3 if arm == "scara2" else 0.15
+
+    def run(flag):
+        law = _compiled(spec.default(plant, sample_time=T, reference=ref), flag)
+        return law, simulate(plant, law, ref, sample_time=T, duration=duration)
+
+    fast, a = run(None)
+    slow, b = run(False)
+    monkeypatch.setenv("FLEXARM_NATIVE", "0")
+    off, c = run(None)
+    assert fast._twin is not None and slow._twin is None and off._twin is None
+    if hasattr(fast, "observer"):
+        assert fast.observer._twin is not None and slow.observer._twin is None and off.observer._twin is None
+        assert fast.observer.evaluations == slow.observer.evaluations > 0
+    assert a.status == "ok"
+    for other in (b, c):
+        assert np.array_equal(a.x, other.x), f"max |dx| {np.abs(a.x - other.x).max():.3g}"
+        assert np.array_equal(a.u, other.u)
+        assert a.internals.keys() == other.internals.keys()
+        for key in a.internals:
+            assert np.array_equal(a.internals[key], other.internals[key]), key
+
+
+@pytest.mark.parametrize("arm", ["scara2", "panda"])
+def test_kernel_theta_derivatives_match(arms, kernels, arm):
+    """θd, θ̇d, θ̈d, s, e, M̂ and Y_d of the law kernel equal the Python path at random states, with the
+    adaptive law's estimate moved off the model's parameters."""
+    from flexarm.control.tracking import _STEPS
+
+    plant, ref = arms[arm]
+    law = _compiled(registry.get("tracking_adaptive").default(plant, sample_time=T, reference=ref), False)
+    law.P_hat = law.P_hat * 1.1
+    law.links.set(law.P_hat)
+    twin = _native.LinksTwin(kernels, law.links, law.Ks, law.K1, law.K2, _STEPS)
+    twin.sync(law.links)
+    rng = np.random.default_rng(5)
+    for k in range(10):
+        r = ref(0.03 * k)
+        q1, v1 = r.q + 0.01 * rng.standard_normal(plant.n), r.dq + 0.1 * rng.standard_normal(plant.n)
+        q2, v2 = q1 + 1e-3 * rng.standard_normal(plant.n), v1 + 0.1 * rng.standard_normal(plant.n)
+        got = twin.theta_derivatives(r, q1, v1, q2, v2, mass=True, regressor=True)
+        th, dth, ddth, Y, s, e, M = law._theta_all(r, q1, v1, q2, v2, law.P_hat, mass=True)
+        for x, y in zip(got, (th, dth, ddth, s, e, M, Y), strict=True):
+            assert np.array_equal(x, y)
+        np.testing.assert_allclose(Y @ law.P_hat + law.Ks * r.q - law.K2 * s, th, rtol=1e-10, atol=1e-9)
