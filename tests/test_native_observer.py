@@ -1,16 +1,17 @@
 """The compiled chapter-5 kernels (flexarm.observers._native) against the Python reference path.
 
 Bit-identical, asserted with ``np.array_equal`` throughout. The Python paths are written in the kernels'
-order (every matrix-vector product and squared norm as numpy's pairwise sum of the elementwise products,
-the RK4 instants' inputs and the reference's Taylor shift elementwise, left to right), the kernels are
-compiled without FMA contraction and call the same Pinocchio algorithms (ABA, RNEA, the Coriolis matrix,
-CRBA). A tolerance would not do for the laws in any case: the analytic θ̈d is a central difference of
-step 1e-4 s, which turns a round-off difference of θd into one 1e8 times larger.
+order (no matrix-vector product: the Coriolis terms as zero-gravity RNEA velocity products, the squared
+norms and V as numpy's pairwise sums, the RK4 instants' inputs and the reference's Taylor shift elementwise,
+left to right), the kernels are compiled without FMA contraction and call the same Pinocchio algorithms
+(ABA, RNEA, CRBA, the joint torque regressor). A tolerance would not do for the laws in any case: the
+analytic θ̈d is a central difference of step 1e-4 s, which turns a round-off difference of θd into one 1e8
+times larger.
 
 Covered: the observer's update over recorded motions on the thesis SCARA and the 7-DOF panda (plain, the
 robust term with ρ ≠ 0, the literal sgn, the torque filter), memory()/set_memory() and copies, and
 closed-loop runs of the three laws of chapter 5 with their default constructions (``simulate``) compiled
-vs ``compiled = False`` vs ``FLEXARM_NATIVE=0``. No timings (benchmarks/bench_laws.py).
+vs ``native = False`` vs ``FLEXARM_NATIVE=0``. No timings (benchmarks/bench_laws.py).
 """
 
 from __future__ import annotations
@@ -51,11 +52,11 @@ def arms():
             "panda": (panda, rest_to_rest(p0, p0 + 0.3 * np.array([1, -1, 1, -1, 1, -1, 1]), 0.4, order=9))}
 
 
-def _compiled(law, flag):
-    """Set ``compiled`` on a law and its observer (honoured from the next reset)."""
-    law.compiled = flag
+def _set_native(law, flag):
+    """Set ``native`` on a law and its observer (honoured from the next reset)."""
+    law.native = flag
     if hasattr(law, "observer"):
-        law.observer.compiled = flag
+        law.observer.native = flag
     return law
 
 
@@ -64,7 +65,7 @@ def recordings(arms, kernels):
     """Per arm: the motor measurements and held torques of a closed-loop run of the observer law (Python path)."""
     out = {}
     for name, (plant, ref) in arms.items():
-        law = _compiled(registry.get("tracking_observer").default(plant, sample_time=T, reference=ref), False)
+        law = _set_native(registry.get("tracking_observer").default(plant, sample_time=T, reference=ref), False)
         res = simulate(plant, law, ref, sample_time=T, duration=0.25)
         ys = [measurement(k * T, {s: res.y[s][k] for s in ("q2", "v2", "a2")}, "replay") for k in range(len(res.t))]
         held = np.vstack([np.zeros(plant.n), res.u[:-1]])  # u(k-1) at sample k
@@ -82,7 +83,7 @@ def _observers(plant, kind):
     else:
         cls, extra = SlidingObserver, {"torque_filter": LowPass(2, 0.4)}
     lam = 0.05 if plant.n > 2 else (0.01, 0.1)
-    return [cls(plant, Q=30.0, lambda1=lam, gamma1=200.0, gamma2=100.0, sample_time=T, compiled=flag, **extra)
+    return [cls(plant, Q=30.0, lambda1=lam, gamma1=200.0, gamma2=100.0, sample_time=T, native=flag, **extra)
             for flag in (True, False)]
 
 
@@ -177,13 +178,13 @@ def test_closed_loop_runs_are_bit_identical(arms, kernels, monkeypatch, arm, law
     duration = 0.3 if arm == "scara2" else 0.15
 
     def run(flag):
-        law = _compiled(spec.default(plant, sample_time=T, reference=ref), flag)
+        law = _set_native(spec.default(plant, sample_time=T, reference=ref), flag)
         return law, simulate(plant, law, ref, sample_time=T, duration=duration)
 
-    fast, a = run(None)
+    fast, a = run(True)
     slow, b = run(False)
     monkeypatch.setenv("FLEXARM_NATIVE", "0")
-    off, c = run(None)
+    off, c = run(True)
     assert fast._twin is not None and slow._twin is None and off._twin is None
     if hasattr(fast, "observer"):
         assert fast.observer._twin is not None and slow.observer._twin is None and off.observer._twin is None
@@ -204,7 +205,7 @@ def test_kernel_theta_derivatives_match(arms, kernels, arm):
     from flexarm.control.tracking import _STEPS
 
     plant, ref = arms[arm]
-    law = _compiled(registry.get("tracking_adaptive").default(plant, sample_time=T, reference=ref), False)
+    law = _set_native(registry.get("tracking_adaptive").default(plant, sample_time=T, reference=ref), False)
     law.P_hat = law.P_hat * 1.1
     law.links.set(law.P_hat)
     twin = _native.LinksTwin(kernels, law.links, law.Ks, law.K1, law.K2, _STEPS)

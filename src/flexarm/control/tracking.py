@@ -44,7 +44,7 @@ model (the formulas of :func:`~flexarm.control._common.link_jet`) and central di
 Taylor expansion as in :meth:`ReferenceSample.shifted <flexarm.signals.ReferenceSample.shifted>`), written
 out here elementwise in a fixed order.
 
-Compiled kernel (``compiled``, default: when :func:`flexarm.native.enabled`): θd, θ̇d, θ̈d and M̂(q1) of
+Compiled kernel (``native``, default: when :func:`flexarm.native.enabled`): θd, θ̇d, θ̈d and M̂(q1) of
 the analytic mode (and Y_d of the adaptive law) run in C++ (:class:`flexarm.observers._native.LinksTwin`),
 the same arithmetic in the same order as the Python path, which stays the reference (bitwise identical:
 central differences of step 1e-4 s amplify any round-off difference of θd by 1e8 in θ̈d, so nothing less
@@ -164,7 +164,7 @@ class _Tracking(Law):
     measures = frozenset()
 
     def __init__(self, model, *, K1, K2, K3, K4, sample_time, P=None, derivatives="analytic",
-                 compiled: bool | None = None):
+                 native: bool = True):
         self.model = model
         self.n = model.n
         self.K1 = gain(K1, model, "K1")
@@ -180,11 +180,12 @@ class _Tracking(Law):
         self.d1 = BackwardDifference(self.T, self.n)
         self.d2 = BackwardDifference(self.T, self.n)
         self._log: dict[str, np.ndarray] = {}
-        if compiled not in (None, True, False):
-            raise ConfigError(f"compiled must be None, True or False, got {compiled!r}")
-        self.compiled = compiled
+        if not isinstance(native, (bool, np.bool_)):
+            raise ConfigError(f"native must be True or False, got {native!r}")
+        self.native = bool(native)
         self._twin = None
         self._twin_decided = False
+        self._arm0 = None  # (link_regressor)
 
     def _kernel(self):
         """The compiled θd kernel (synced with ``self.links``), or None for the Python path; decided at the
@@ -192,7 +193,7 @@ class _Tracking(Law):
         if not self._twin_decided:
             self._twin_decided = True
             self._twin = None
-            if (self.compiled is not False and self.derivatives == "analytic" and native.enabled()
+            if (self.native and self.derivatives == "analytic" and native.enabled()
                     and _native.supports(self.links)):
                 self._twin = _native.twin(_native.LinksTwin, self.links, self.Ks, self.K1, self.K2, _STEPS)
                 if self._twin is not None:
@@ -226,9 +227,24 @@ class _Tracking(Law):
         return qr_dot, qr_ddot, v1 - qr_dot, e
 
     def regressor_terms(self, ref: ReferenceSample, q1, v1):
+        """(Y_d, s, e): Y_d (n, r + n) of (5.2.3) at (q1, q̇1, q̇r, q̈r), see :meth:`link_regressor`."""
         qr_dot, qr_ddot, s, e = self.reference_terms(ref, q1, v1)
-        Y = self.model.link_regressor(q1, v1, qr_ddot, v_ref=qr_dot, drop_zero=True)
-        return Y, s, e
+        return self.link_regressor(q1, v1, qr_ddot, qr_dot), s, e
+
+    def link_regressor(self, q1, v1, a, v_ref) -> np.ndarray:
+        """Y_d (n, r + n) with Y_d [π_b; D] = M a + C(q1, q̇1) v_ref + G + D v_ref (``model.link_regressor``'s
+        drop-zero columns) in two regressor passes instead of three: with C symmetric and bilinear in its
+        velocities, Y(q1, (q̇1 + v_ref)/2, a) - Y₀(q1, (q̇1 - v_ref)/2, 0), Y₀ the regressor with gravity off
+        (the compiled kernel's form; equal to ``model.link_regressor`` to round-off)."""
+        arm = self.model.arm
+        if self._arm0 is None:  # a private copy of the kinematics without gravity
+            arm0 = arm.with_dynamic_parameters(arm.pi)
+            g = arm0.model.gravity
+            g.linear = np.zeros(3)
+            arm0.model.gravity = g
+            self._arm0 = arm0
+        Y = arm.regressor(q1, 0.5 * (v1 + v_ref), a) - self._arm0.regressor(q1, 0.5 * (v1 - v_ref), np.zeros(self.n))
+        return np.hstack([self.links.base.reduce(Y), np.diag(v_ref)])
 
     def theta_d(self, ref, q1, v1, P):
         Y, s, e = self.regressor_terms(ref, q1, v1)
@@ -340,9 +356,9 @@ class FullStateTracking(_Tracking):
     P : (r + n,), optional
         Link parameters [π_b; D].
     derivatives : "analytic" or "digital"
-    compiled : bool, optional
+    native : bool
         Compute θd, θ̇d, θ̈d and M̂ in the compiled kernel (module docstring; bitwise identical to the Python
-        path). None (default): when :func:`flexarm.native.enabled` and the kernel builds (else one warning and
+        path). True (default): when :func:`flexarm.native.enabled` and the kernel builds (else one warning and
         the Python path), decided at the first sample after each ``reset``; False: the Python path.
     """
 
@@ -373,9 +389,9 @@ class FullStateTracking(_Tracking):
         return law
 
     def __init__(self, model, *, K1=1.0, K2=50.0, K3=None, K4, sample_time=0.002, P=None, derivatives="analytic",
-                 compiled: bool | None = None):
+                 native: bool = True):
         super().__init__(model, K1=K1, K2=K2, K3=model.stiffness if K3 is None else K3, K4=K4,
-                         sample_time=sample_time, P=P, derivatives=derivatives, compiled=compiled)
+                         sample_time=sample_time, P=P, derivatives=derivatives, native=native)
 
     def _kernel_gains(self):
         Ks, z = self.Ks, np.zeros(self.n)
@@ -445,11 +461,11 @@ class ObserverTracking(_Tracking):
         Keywords of the default observer that override the gains of thesis 5.7 (``Q`` [N m s/rad],
         ``lambda1`` [rad/s], ``gamma1`` [1/s], ``gamma2`` [1/s²]; see :func:`thesis_observer_gains`).
         Unused when ``observer`` is given.
-    compiled : bool, optional
-        Compute θd, θ̇d, θ̈d and M̂ in the compiled kernel (module docstring; the
-        default observer gets the same setting; bitwise identical to the Python
-        path). None (default): when :func:`flexarm.native.enabled` and the kernel builds (else one warning and
-        the Python path), decided at the first sample after each ``reset``; False: the Python path.
+    native : bool
+        Run each sample (with the observer's update) in the compiled kernel (module docstring; bitwise
+        identical to the Python path; the default observer gets the same setting). True (default): when
+        :func:`flexarm.native.enabled` and the kernel builds (else one warning and the Python path), decided at
+        the first sample after each ``reset``; False: the Python path.
     """
 
     measures = frozenset({"q2", "v2", "a2"})
@@ -482,15 +498,15 @@ class ObserverTracking(_Tracking):
 
     def __init__(self, model, *, K1=1.0, K2=50.0, K3, K4, observer=None, sample_time=0.002, P=None,
                  derivatives="analytic", acceleration_feedback: float = 1.0, observer_gains=None,
-                 compiled: bool | None = None):
+                 native: bool = True):
         super().__init__(model, K1=K1, K2=K2, K3=K3, K4=K4, sample_time=sample_time, P=P, derivatives=derivatives,
-                         compiled=compiled)
+                         native=native)
         kappa = float(acceleration_feedback)
         if not (np.isfinite(kappa) and 0.0 <= kappa <= 1.0):
             raise ConfigError(f"acceleration_feedback must be in [0, 1], got {acceleration_feedback!r}")
         self.kappa = kappa
         if observer is None:
-            observer = SlidingObserver(model, sample_time=sample_time, P=self.P, compiled=compiled,
+            observer = SlidingObserver(model, sample_time=sample_time, P=self.P, native=native,
                                        **thesis_observer_gains(model, observer_gains))
         if not set(observer.measures) <= set(self.measures):
             raise ConfigError(f"observer must be motor-only, it measures {sorted(observer.measures)}")
@@ -737,9 +753,9 @@ class AdaptiveObserverTracking(ObserverTracking):
     differentiate_estimate : bool
         Include the Y_d P̂̇ term (the last step's rate of P̂) in the analytic θ̇d, θ̈d (default True); False
         treats P̂ as constant.
-    compiled : bool, optional
+    native : bool
         Compute θd, θ̇d, θ̈d and M̂ in the compiled kernel (module docstring; with a differentiated estimate,
-        P̂̇ ≠ 0, the Python path; the default observer gets the same setting). None (default): when
+        P̂̇ ≠ 0, the Python path; the default observer gets the same setting). True (default): when
         :func:`flexarm.native.enabled` and the kernel builds (else one warning and the Python path), decided at
         the first sample after each ``reset``; False: the Python path.
     """
@@ -838,7 +854,7 @@ class AdaptiveObserverTracking(ObserverTracking):
                  observer_follows_estimate: bool = False, configurations=None, rho=None, observer_gains=None,
                  adaptation_velocity: str = "observer", adapt_on_surface: bool = False, min_inertia=None,
                  consistency_configurations=None, prediction_gain: float = 0.0, differentiate_estimate: bool = True,
-                 scales=None, compiled: bool | None = None):
+                 scales=None, native: bool = True):
         lo, hi = parameter_box(model, lower, upper)
         P0 = np.asarray(P0, dtype=float)
         if P0.shape != lo.shape or not np.all(np.isfinite(P0)):
@@ -895,10 +911,10 @@ class AdaptiveObserverTracking(ObserverTracking):
             if rho is None:
                 rho = robust_bounds(model, lo, hi, P_model=None if observer_follows_estimate else P0,
                                     configurations=configurations)
-            observer = RobustSlidingObserver(model, sample_time=sample_time, P=P0, rho=rho, compiled=compiled,
+            observer = RobustSlidingObserver(model, sample_time=sample_time, P=P0, rho=rho, native=native,
                                              **thesis_observer_gains(model, observer_gains))
         super().__init__(model, K1=K1, K2=K2, K3=K3, K4=K4, observer=observer, sample_time=sample_time, P=P0,
-                         derivatives=derivatives, acceleration_feedback=acceleration_feedback, compiled=compiled)
+                         derivatives=derivatives, acceleration_feedback=acceleration_feedback, native=native)
         self.P0 = P0.copy()
         self.P_hat = P0.copy()
         self.follow = bool(observer_follows_estimate)

@@ -278,21 +278,21 @@ struct Links {
     double *th = out, *dth = out + n, *ddth = out + 2 * n, *so = out + 3 * n, *eo = out + 4 * n;
     theta(Rq, Rdq, Rddq, q1, v1, f0.data());
     for (int i = 0; i < n; ++i) { so[i] = s[i]; eo[i] = e[i]; }
-    if (Y) {  // Y_d = Y(q, 0, q̈r) + ¼ (Y(q, q̇1 + q̇r, 0) - Y(q, q̇1 - q̇r, 0)), base columns, diag(q̇r)
+    if (Y) {  // Y_d = Y(q, (q̇1 + q̇r)/2, q̈r) - Y₀(q, (q̇1 - q̇r)/2, 0) (Y₀ gravity off), base columns, diag(q̇r)
       pinocchio::Data& data = arm.data;
       Vec& q = arm.q;
       Vec& v = arm.v;
-      for (int i = 0; i < n; ++i) { q[i] = q1[i]; qq[i] = qrdd[i]; }
+      for (int i = 0; i < n; ++i) { q[i] = q1[i]; v[i] = vm[i]; }
       const int rn = r + n;
-      Eigen::MatrixXd Y0 = pinocchio::computeJointTorqueRegressor(arm.model, data, q, arm.zero, qq);
-      for (int i = 0; i < n; ++i) v[i] = v1[i] + qrd[i];
-      Eigen::MatrixXd Yp = pinocchio::computeJointTorqueRegressor(arm.model, data, q, v, arm.zero);
-      for (int i = 0; i < n; ++i) v[i] = v1[i] - qrd[i];
+      Eigen::MatrixXd Yp = pinocchio::computeJointTorqueRegressor(arm.model, data, q, v, qrdd);
+      for (int i = 0; i < n; ++i) v[i] = vd[i];
+      arm.model.gravity.setZero();
       const Eigen::MatrixXd& Ym = pinocchio::computeJointTorqueRegressor(arm.model, data, q, v, arm.zero);
+      arm.model.gravity = arm.gravity;
       for (int i = 0; i < n; ++i) {
         for (int k = 0; k < r; ++k) {
           const int col = columns[k];
-          Y[i * rn + k] = Y0(i, col) + 0.25 * (Yp(i, col) - Ym(i, col));
+          Y[i * rn + k] = Yp(i, col) - Ym(i, col);
         }
         for (int k = 0; k < n; ++k) Y[i * rn + r + k] = i == k ? qrd[i] : 0.0;
       }

@@ -45,7 +45,7 @@ Digital implementation (the thesis does not say; this is the choice made here):
   the SCARA, fed straight into θd and its derivative. The layer also makes the one-period map
   differentiable, which :func:`flexarm.analysis.sampled_stability` needs. Default τ_b = T/4 with
   4 substeps (h/τ_b = 1, well inside RK4's stability region together with Γ1).
-* Compiled kernel (``compiled``, default: when :func:`flexarm.native.enabled`): ``update`` runs in C++
+* Compiled kernel (``native``, default: when :func:`flexarm.native.enabled`): ``update`` runs in C++
   (:mod:`flexarm.observers._native`, ``_sliding.cpp``) with the same arithmetic in the same order,
   bitwise identical to this module's Python path, which stays the reference. No matrix-vector product
   is formed (a BLAS product sums in an order, with FMA, that the C++ cannot reproduce): see the next item.
@@ -218,12 +218,12 @@ class SlidingObserver(StateObserver):
         q1c = q2 - Ks⁻¹τ̂s. This filters the noisy computed acceleration *together with* the torque it
         must cancel, so the filter's lag acts on the (slow, physical) spring torque only; a filter on q̈2c
         alone (the sensors' ``filters={"a2": ...}``) lags q̈2c behind the held u and destabilises the loop.
-    compiled : bool, optional
+    native : bool
         Run ``update`` in the compiled kernel (:mod:`flexarm.observers._native`; bitwise identical to the
-        Python path). None (default): when :func:`flexarm.native.enabled` (``FLEXARM_NATIVE`` not 0) and
+        Python path). True (default): when :func:`flexarm.native.enabled` (``FLEXARM_NATIVE`` not 0) and
         the kernel builds (else one warning and the Python path); False: always the Python path. Decided at
-        the first ``update`` after each ``reset``. Subclasses that override ``rhs``, ``injection`` or
-        ``extra_acceleration`` run the Python path.
+        the first ``update`` after each ``reset`` (the attribute ``native`` may be changed in between).
+        Subclasses that override ``rhs``, ``injection`` or ``extra_acceleration`` run the Python path.
     """
 
     measures = frozenset({"q2", "v2", "a2"})
@@ -253,7 +253,7 @@ class SlidingObserver(StateObserver):
 
     def __init__(self, model, Q=30.0, lambda1=(0.01, 0.1), gamma1=200.0, gamma2=100.0, *, sample_time=0.002,
                  P=None, substeps: int = 4, layer_time=None, x1_offset=None, x2_offset=None, torque_filter=None,
-                 compiled: bool | None = None):
+                 native: bool = True):
         self.model = model
         n = self.n = model.n
         self.Q = _gain(Q, model, "Q")
@@ -293,9 +293,9 @@ class SlidingObserver(StateObserver):
         self.u_prev = np.zeros(n)
         self.q1c = np.zeros(n)
         self.evaluations = 0
-        if compiled not in (None, True, False):
-            raise ConfigError(f"compiled must be None, True or False, got {compiled!r}")
-        self.compiled = compiled
+        if not isinstance(native, (bool, np.bool_)):
+            raise ConfigError(f"native must be True or False, got {native!r}")
+        self.native = bool(native)
         self._twin = None
         self._twin_decided = False
 
@@ -348,7 +348,7 @@ class SlidingObserver(StateObserver):
     # ------------------------------------------------------------------ protocol
     def reset(self) -> None:
         """Forget the run: the next ``update`` initialises x̂ from its motor sample (and decides again
-        whether the compiled kernel is used, see ``compiled``)."""
+        whether the compiled kernel is used, see ``native``)."""
         self._init = False
         self._twin_decided = False
 
@@ -361,7 +361,7 @@ class SlidingObserver(StateObserver):
             self._twin_decided = True
             self._twin = None
             cls = type(self)
-            if (self.compiled is not False and native.enabled() and cls.rhs is SlidingObserver.rhs
+            if (self.native and native.enabled() and cls.rhs is SlidingObserver.rhs
                     and cls.injection is SlidingObserver.injection and cls.extra_acceleration in self._COMPILED_EXTRAS
                     and _native.supports(self.links)):
                 self._twin = _native.twin(_native.ObserverTwin, self)
