@@ -86,7 +86,7 @@ def _same_logs(a, b):
 
 
 def test_kernel_regressor_and_jet_are_the_python_ones_bit_for_bit(case, lib):
-    _, plant, ref = case
+    _, plant, _ = case
     k = _native_laws.kernel(plant, plant)
     rng = np.random.default_rng(1)
     n = plant.n
@@ -101,7 +101,7 @@ def test_kernel_regressor_and_jet_are_the_python_ones_bit_for_bit(case, lib):
 
 @pytest.mark.parametrize("variant", ["default", "stiffness_eps"])
 def test_adaptive_analytic_step_is_the_python_step_bit_for_bit(case, lib, variant):
-    name, plant, ref = case
+    _, plant, ref = case
     if variant == "default":
         make = lambda native: AdaptiveController.default(plant, sample_time=T, reference=ref)  # noqa: E731
     else:  # K̂s adapted too (the q̇2d <-> dK̂s/dt loop), the ε term on, a mismatched jet model, V of a truth
@@ -124,7 +124,7 @@ def test_adaptive_analytic_step_is_the_python_step_bit_for_bit(case, lib, varian
 
 @pytest.mark.parametrize("variant", ["default", "all_bounds"])
 def test_robust_analytic_step_is_the_python_step_bit_for_bit(case, lib, variant):
-    name, plant, ref = case
+    _, plant, ref = case
     if variant == "default":
         fast = RobustController.default(plant, sample_time=T, reference=ref)
         slow = RobustController.default(plant, sample_time=T, reference=ref)
@@ -176,7 +176,7 @@ def test_ordered_sums_and_shift_equal_the_formulas_they_replace():
 def test_flexible_hinf_step_is_the_python_step_bit_for_bit(case, lib, variant):
     from flexarm.control.hinf import FlexibleHinf
 
-    name, plant, ref = case
+    _, plant, ref = case
     if variant == "default":  # (6.4.13), motor feedback, G0 also at the estimate
         fast = FlexibleHinf.default(plant, sample_time=T, reference=ref)
         slow = FlexibleHinf.default(plant, sample_time=T, reference=ref)
@@ -197,3 +197,50 @@ def test_flexible_hinf_step_is_the_python_step_bit_for_bit(case, lib, variant):
     _same_logs(lf, ls)
     if variant != "default":
         assert np.any(lf[-1]["t_robust"] != 0)
+
+
+@pytest.mark.parametrize("law_name", ["h2_rigid", "hinf_rigid", "hinf_rigid_reference", "rigid_arm"])
+def test_rigid_hinf_step_is_the_python_step_bit_for_bit(case, lib, law_name):
+    from flexarm.control.hinf import RigidH2, RigidHinf
+
+    _, plant, ref = case
+    if law_name == "h2_rigid":
+        fast, slow = (RigidH2.default(plant, sample_time=T, reference=ref) for _ in range(2))
+    elif law_name == "rigid_arm":  # a RigidArm model (no J_add), M, C, G along the reference (6.3.12)
+        base = RigidHinf.default(plant.arm, sample_time=T, reference=ref)
+        fast, slow = (RigidHinf(plant.arm, base.design, evaluate_at="reference", native=nat) for nat in (True, False))
+    else:
+        fast, slow = (RigidHinf.default(plant, sample_time=T, reference=ref) for _ in range(2))
+        if law_name == "hinf_rigid_reference":
+            fast.evaluate_at = slow.evaluate_at = "reference"
+    slow.native = False
+    assert fast._kernel() is not None and slow._kernel() is None
+    samples = _states(plant, ref, 8, seed=6)
+    uf, lf = _run(fast, samples)
+    us, ls = _run(slow, samples)
+    np.testing.assert_array_equal(uf, us)
+    _same_logs(lf, ls)
+
+
+def test_a_non_finite_input_is_reported_as_on_the_python_path(case, lib):
+    """The compiled steps do not check their inputs: a NaN state gives a non-finite torque, and the law redoes
+    the sample on its Python path, which raises the NonFiniteError naming the argument and the joint."""
+    from flexarm.control.hinf import FlexibleHinf, RigidHinf
+    from flexarm.errors import NonFiniteError
+
+    _, plant, ref = case
+    t, y, r = _states(plant, ref, 1)[0]
+    bad = dict(y.values)
+    bad["q1"] = bad["q1"].copy()
+    bad["q1"][0] = np.nan
+    bad["q2"] = bad["q2"].copy()
+    bad["q2"][0] = np.nan
+    y_bad = Measurement(t, bad)
+    for law in (AdaptiveController.default(plant, sample_time=T, reference=ref),
+                RobustController.default(plant, sample_time=T, reference=ref),
+                FlexibleHinf.default(plant, sample_time=T, reference=ref),
+                RigidHinf.default(plant, sample_time=T, reference=ref)):
+        law.reset(t, y, r)
+        assert law._kernel() is not None
+        with pytest.raises(NonFiniteError, match="must be finite"):
+            law(t, y_bad, r)

@@ -4,6 +4,7 @@ model-predicted link motion) or digital (backward differences)."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -169,6 +170,13 @@ def dot_cols(A: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``A.T @ x`` (A (m, k), x (m,) -> (k,)) with each column summed top to bottom (a cumulative sum), the
     order the compiled law kernels use."""
     return np.cumsum(A * x[:, None], axis=0)[-1]
+
+
+def finite_sum(x: np.ndarray) -> bool:
+    """True when the sum of ``x`` is finite (every entry finite, unless the sum overflows): the compiled steps'
+    torque test. A compiled step does not check its inputs; on a non-finite torque the law redoes the sample on
+    its Python path, which reports a non-finite input (NonFiniteError naming it) as before."""
+    return math.isfinite(sum(x.tolist()))
 
 
 def vdot(a: np.ndarray, b: np.ndarray) -> float:

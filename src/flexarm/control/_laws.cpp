@@ -159,7 +159,7 @@ void lyapunov_parts(Laws& L, const double* q1, const double* q2, const double* q
 
 extern "C" {
 
-int fl_abi_version() { return 2; }
+int fl_abi_version() { return 3; }
 
 void* fl_create(const char* model_str, std::size_t len, const char* jet_str, std::size_t jet_len, int n,
                 const long* cols, int r) {
@@ -526,6 +526,39 @@ void fl_hinf(void* hd, const double* in, int feedback, int robust, int gravity, 
     for (int i = 0; i < n; ++i) L.vq[i] = rq[i];
     const Vec& g0 = pinocchio::computeGeneralizedGravity(L.model, L.data, L.vq);
     for (int i = 0; i < n; ++i) u[i] = (u[i] + g1[i]) - g0[i];
+  }
+}
+
+
+// RigidHinf.torque (6.2.12)/(6.3.12) + (6.2.19)/(6.3.19), the matrix products summed in order (dot_rows).
+// in: q1, v1 (n each), reference q, q̇, q̈ (3n), K, Ge, Gv, J_add (n² each, row-major), D (n).
+// measured: 1 evaluates M, C, G at (q1, q̇1) and D q̇1, 0 at (q1d, q̇1d) and D q̇1d. out: u, s (n each).
+void fl_rigid(void* hd, const double* in, int measured, double* out) {
+  Laws& L = *static_cast<Laws*>(hd);
+  const int n = L.n;
+  const double *q1 = in, *v1 = in + n, *rq = in + 2 * n, *rdq = in + 3 * n, *rddq = in + 4 * n;
+  const double *K = in + 5 * n, *Ge = K + n * n, *Gv = Ge + n * n, *Ja = Gv + n * n, *D = Ja + n * n;
+  const double *q = measured ? q1 : rq, *v = measured ? v1 : rdq;
+  std::vector<double> e(n), de(n), a(n), b(n), x(n), y(n), c1(n), c2(n);
+  for (int i = 0; i < n; ++i) { e[i] = q1[i] - rq[i]; de[i] = v1[i] - rdq[i]; L.vq[i] = q[i]; L.vv[i] = v[i]; }
+  pinocchio::crba(L.model, L.data, L.vq);
+  L.data.M.triangularView<Eigen::StrictlyLower>() = L.data.M.transpose().triangularView<Eigen::StrictlyLower>();
+  Mat M = L.data.M;
+  for (int i = 0; i < n; ++i)
+    for (int j = 0; j < n; ++j) M(i, j) = M(i, j) + Ja[i * n + j];
+  const Mat C = pinocchio::computeCoriolisMatrix(L.model, L.data, L.vq, L.vv);
+  dot_rows(n, n, K, de.data(), a.data());
+  dot_rows(n, n, K, e.data(), b.data());
+  for (int i = 0; i < n; ++i) { x[i] = rddq[i] - a[i]; y[i] = rdq[i] - b[i]; }
+  dot_rows(n, n, M.data(), x.data(), c1.data());
+  dot_rows(n, n, C.data(), y.data(), c2.data());
+  const Vec& G = pinocchio::computeGeneralizedGravity(L.model, L.data, L.vq);
+  dot_rows(n, n, Ge, e.data(), x.data());
+  dot_rows(n, n, Gv, de.data(), y.data());
+  for (int i = 0; i < n; ++i) {
+    const double tau1 = ((c1[i] + c2[i]) + G[i]) + D[i] * v[i];
+    out[i] = tau1 + -(x[i] + y[i]);
+    out[n + i] = de[i] + b[i];
   }
 }
 

@@ -30,13 +30,14 @@ from __future__ import annotations
 import ctypes
 import weakref
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
 from flexarm import native
 
 SOURCE = Path(__file__).with_name("_laws.cpp")
-ABI_VERSION = 2
+ABI_VERSION = 3
 WHAT = "law kernels (chapters 3, 4, 6)"
 
 
@@ -58,6 +59,8 @@ def _declare(lib) -> None:
     lib.fl_robust.argtypes = [vp, vp, d, vp]
     lib.fl_hinf.restype = None
     lib.fl_hinf.argtypes = [vp, vp, i, i, i, vp]
+    lib.fl_rigid.restype = None
+    lib.fl_rigid.argtypes = [vp, vp, i, vp]
 
 
 _pydll = None
@@ -113,7 +116,8 @@ class LawKernel:
         n, r1 = self.n, self.r1
         sizes = {"adaptive": (17 * n + 2 * self.size + 2, 6 * n + 2 * self.size + n * r1 + 2),
                  "robust": (16 * n + 2 * self.size + 4, 14 * n + 2 * r1 + 2),
-                 "hinf": (18 * n + 3 * n * n, 4 * n)}
+                 "hinf": (18 * n + 3 * n * n, 4 * n),
+                 "rigid": (6 * n + 4 * n * n, 2 * n)}
         self._buffers = {}
         for key, (size_in, size_out) in sizes.items():
             buf_in, buf_out = np.empty(size_in), np.empty(size_out)
@@ -157,6 +161,13 @@ class LawKernel:
         self.lib.fl_hinf(self.handle, p_in, feedback, robust, gravity, p_out)
         return out.copy()
 
+    def rigid(self, measured: bool) -> np.ndarray:
+        """One :class:`RigidHinf`/:class:`RigidH2` step on :meth:`inputs` ("rigid"): u, s, a fresh (2n,) array."""
+        _, p_in, out, p_out = self._buffers["rigid"]
+        self.lib.fl_rigid(self.handle, p_in, 1 if measured else 0, p_out)
+        return out.copy()
+
+
 _KERNELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
@@ -168,6 +179,19 @@ def kernel(model, jet_model) -> LawKernel | None:
     lib = library()
     if lib is None:
         return None
+    return _cached(model, jet_model, lib)
+
+
+def arm_kernel(arm) -> LawKernel | None:
+    """The (cached) kernel of a :class:`~flexarm.RigidArm` alone (the rigid laws: M, C, G of ``arm``), or None."""
+    model = SimpleNamespace(arm=arm, n=arm.n)
+    if not native.enabled() or not supports(model, model):
+        return None
+    lib = library()
+    return None if lib is None else _cached(model, model, lib)
+
+
+def _cached(model, jet_model, lib) -> LawKernel:
     inner = _KERNELS.setdefault(model.arm, weakref.WeakKeyDictionary())
     k = inner.get(jet_model.arm)
     if k is None:

@@ -68,6 +68,7 @@ from flexarm.control._common import (
     desired_motor_trajectory,
     dot_cols,
     dot_rows,
+    finite_sum,
     link_jet,
     shift,
     vdot,
@@ -326,14 +327,14 @@ class AdaptiveController(LinkMotorLaw):
                             plant.stiffness, self.ks_min, (self.T, 1.0 if own else 0.0)),
                            out=kernel.inputs("adaptive"))
             out = kernel.adaptive(self._eps_den(t))
-            q2d, dq2d, ddq2d, s1, s2 = out[n:2 * n], out[2 * n:3 * n], out[3 * n:4 * n], out[4 * n:5 * n], \
-                out[5 * n:6 * n]
-            end = 6 * n + p.size + n * kernel.r1
-            self._log = self._lyapunov(t, q1, q2, ref.q, q2d, s1, s2, parts=(out[-2], out[-1]) if own else None)
-            self._log.update(P_hat=p[self.unk].copy(), Ks_hat=p[self.i_ks].copy(), q2d=q2d, dq2d=dq2d, ddq2d=ddq2d,
-                             s1=s1, s2=s2)
-            self.p_hat = out[end:end + p.size]  # P̂ + T Γ rate, K̂s projected
-            return out[:n]
+            if finite_sum(out[:n]):  # else the Python path reports the non-finite input (or returns the same)
+                q2d, dq2d, ddq2d, s1, s2 = out[n:6 * n].reshape(5, n)
+                end = 6 * n + p.size + n * kernel.r1
+                self._log = self._lyapunov(t, q1, q2, ref.q, q2d, s1, s2, parts=(out[-2], out[-1]) if own else None)
+                self._log.update(P_hat=p[self.unk], Ks_hat=p[self.i_ks], q2d=q2d, dq2d=dq2d,  # (index arrays: copies)
+                                 ddq2d=ddq2d, s1=s1, s2=s2)
+                self.p_hat = out[end:end + p.size]  # P̂ + T Γ rate, K̂s projected
+                return out[:n]
         ks, pl = p[self.i_ks], p[self.i_link]
         jm, dm = p[self.i_motor][:n], p[self.i_motor][n:]
         gk, gl = self.gain_full[self.i_ks], self.gain_full[self.i_link]

@@ -51,7 +51,15 @@ import warnings
 import numpy as np
 
 from flexarm.control import _native_laws
-from flexarm.control._common import _UNDECIDED, Law, derivatives_along, desired_motor_trajectory, dot_rows, gain
+from flexarm.control._common import (
+    _UNDECIDED,
+    Law,
+    derivatives_along,
+    desired_motor_trajectory,
+    dot_rows,
+    finite_sum,
+    gain,
+)
 from flexarm.control.hinf_design import HinfDesign
 from flexarm.dynamics import RigidArm
 from flexarm.errors import ConfigError
@@ -85,8 +93,8 @@ class _LinkHinf:
         self.Gv = T22inv_Rinv @ design.T22  # T22⁻¹ R⁻¹ T22
 
     def tau2(self, e, de) -> np.ndarray:
-        """τ2 = T22⁻¹ U, U = -R⁻¹ T2 e_l (6.3.19)."""
-        return -(self.Ge @ e + self.Gv @ de)
+        """τ2 = T22⁻¹ U, U = -R⁻¹ T2 e_l (6.3.19) (the products summed in order, as the compiled steps)."""
+        return -(dot_rows(self.Ge, e) + dot_rows(self.Gv, de))
 
     def W(self, M0, C0, e, de) -> np.ndarray:
         """W ε of (6.4.4) (corrected pairing): M0 K ε2 + C0 K ε1 + T22⁻¹R⁻¹T2 ε (each product summed left to
@@ -278,11 +286,15 @@ class RigidHinf(Law):
     evaluate_at : "reference" or "measured"
         Where M0, C0, G0 are evaluated: (6.3.12) uses (q1d, q̇1d) (default); "measured" uses (q1, q̇1),
         the (6.2.12) structure (then the damping term is D q̇1).
+    native : bool
+        Run the law's step compiled (:mod:`flexarm.control._native_laws`, bitwise the same results) when the
+        kernel is available; False forces the Python path (the reference), as does ``FLEXARM_NATIVE=0``.
     """
 
     measures = frozenset({"q1", "v1"})
 
-    def __init__(self, model, design: HinfDesign, *, evaluate_at: str = "reference"):
+    def __init__(self, model, design: HinfDesign, *, evaluate_at: str = "reference", native: bool = True):
+        self.native = bool(native)
         if evaluate_at not in ("reference", "measured"):
             raise ConfigError(f"evaluate_at must be 'reference' or 'measured', got {evaluate_at!r}")
         if isinstance(model, FlexibleJointArm):
@@ -333,9 +345,31 @@ class RigidHinf(Law):
         d, design = _rigid_default(model, sample_time, reference, bandwidth, GAMMA_FACTOR)
         return attach(cls(model, design, evaluate_at="measured"), d)
 
+    def _kernel(self):
+        """The compiled step (:mod:`flexarm.control._native_laws`), or None for the Python path (``native=False``,
+        ``FLEXARM_NATIVE=0``, no library, continuous joints); decided at the first call."""
+        k = self.__dict__.get("_compiled", _UNDECIDED)
+        if k is _UNDECIDED:
+            k = self._compiled = _native_laws.arm_kernel(self.arm) if getattr(self, "native", True) else None
+        return k
+
+    def __getstate__(self):
+        """Pickles leave the compiled kernel behind (the unpickled law finds its own when it runs)."""
+        state = self.__dict__.copy()
+        state.pop("_compiled", None)
+        return state
+
     def torque(self, q1, v1, ref) -> np.ndarray:
         """The law as a function of the state and a ReferenceSample (used by ``__call__`` and by
         continuous-time checks)."""
+        if (kernel := self._kernel()) is not None:
+            link, n = self.link, self.n
+            np.concatenate((q1, v1, ref.q, ref.dq, ref.ddq, link.K.ravel(), link.Ge.ravel(), link.Gv.ravel(),
+                            self.J_add.ravel(), self.D), out=kernel.inputs("rigid"))
+            out = kernel.rigid(self.evaluate_at == "measured")
+            if finite_sum(out[:n]):  # else the Python path reports the non-finite input (or returns the same)
+                self._last = {"s": out[n:]}
+                return out[:n]
         e, de = q1 - ref.q, v1 - ref.dq
         if self.evaluate_at == "reference":
             q, v, vd = ref.q, ref.dq, ref.dq
@@ -344,9 +378,11 @@ class RigidHinf(Law):
         M = self.arm.M(q) + self.J_add
         C = self.arm.C(q, v)
         K = self.link.K
-        tau1 = M @ (ref.ddq - K @ de) + C @ (ref.dq - K @ e) + self.arm.G(q) + self.D * vd
+        # the products summed in order (dot_rows), as the compiled step
+        tau1 = dot_rows(M, ref.ddq - dot_rows(K, de)) + dot_rows(C, ref.dq - dot_rows(K, e)) + self.arm.G(q) \
+            + self.D * vd
         tau2 = self.link.tau2(e, de)
-        self._last = {"s": de + K @ e}
+        self._last = {"s": de + dot_rows(K, e)}
         return tau1 + tau2
 
     def __call__(self, t, y, ref):
@@ -360,11 +396,12 @@ class RigidH2(RigidHinf):
     """H2 law (6.2.12) + (6.2.19): exact computed-torque part at the measured state, U = -R⁻¹T2 e_l.
 
     ``design`` should come from :func:`~flexarm.control.hinf_design.h2_design` (γ = ∞); an H∞ design is
-    accepted too (then this is (6.3.19) with the (6.2.12) compensation).
+    accepted too (then this is (6.3.19) with the (6.2.12) compensation). ``native=False`` forces the Python
+    path (see :class:`RigidHinf`).
     """
 
-    def __init__(self, model, design: HinfDesign):
-        super().__init__(model, design, evaluate_at="measured")
+    def __init__(self, model, design: HinfDesign, *, native: bool = True):
+        super().__init__(model, design, evaluate_at="measured", native=native)
 
     @classmethod
     def default(cls, model, *, sample_time: float, reference, bandwidth: float | None = None) -> RigidH2:
@@ -576,8 +613,9 @@ class FlexibleHinf(Law):
             out = kernel.hinf(_FEEDBACK.index(self.feedback), _ROBUST_CODES.index(self.robust),
                               GRAVITY_FORMS.index(self.gravity))
             n = self.n
-            self._last = {"q2d": out[n:2 * n], "s_m": out[2 * n:3 * n], "t_robust": out[3 * n:]}
-            return out[:n]
+            if finite_sum(out[:n]):  # else the Python path reports the non-finite input (or returns the same)
+                self._last = {"q2d": out[n:2 * n], "s_m": out[2 * n:3 * n], "t_robust": out[3 * n:]}
+                return out[:n]
         mt, tau = self.motor_reference(ref)
         K = self.link.K
         em1, em2 = q2 - mt.q, v2 - mt.dq

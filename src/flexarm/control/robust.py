@@ -51,6 +51,7 @@ from flexarm.control._common import (
     desired_motor_trajectory,
     dot_cols,
     dot_rows,
+    finite_sum,
     link_jet,
     shift,
     vdot,
@@ -275,8 +276,9 @@ class RobustController(LinkMotorLaw):
         self._check_time(t)
         n, lam = self.model.n, self.lam
         q1, v1, q2, v2 = y.q1, y.v1, y.q2, y.v2
-        if (kernel := self._kernel()) is not None:
-            return self._call_native(kernel, t, q1, v1, q2, v2, ref)
+        kernel = self._kernel()
+        if kernel is not None and (u := self._call_native(kernel, t, q1, v1, q2, v2, ref)) is not None:
+            return u
         _, ks_hat, up1, s1, w, xi1 = self._row1(t, ref, q1, v1)
         if self.mode == "digital":
             q2d = ref.q + w
@@ -307,7 +309,7 @@ class RobustController(LinkMotorLaw):
         return u
 
     def _call_native(self, kernel, t, q1, v1, q2, v2, ref):
-        """The analytic step compiled (same operations, same order as the Python path)."""
+        """The analytic step compiled (same operations, same order as the Python path); None for a non-finite torque."""
         n, r1, h = self.model.n, kernel.r1, self.fd_step
         jmod = self.jet_model
         plant = self.truth
@@ -318,7 +320,9 @@ class RobustController(LinkMotorLaw):
                         (d, self.delta(t + h), self.delta(t + -h)), plant.rotor_inertia, plant.stiffness,
                         (1.0 if own else 0.0,)), out=kernel.inputs("robust"))
         out = kernel.robust(h)
-        u, q2d, dq2d, ddq2d, s1, s2, ks_hat, w, uk2, xik2 = out[:10 * n].reshape(10, n)
+        if not finite_sum(out[:n]):  # the Python path reports the non-finite input (or returns the same torque)
+            return None
+        u, q2d, dq2d, ddq2d, s1, s2, ks_hat, _, uk2, _ = out[:10 * n].reshape(10, n)  # (w, ξk2: in the allowance)
         up1 = out[10 * n:10 * n + r1]
         up2 = out[10 * n + 2 * r1:12 * n + 2 * r1]
         self._finish(t, d, q1, q2, ref, q2d, dq2d, ddq2d, s1, s2, ks_hat, up1, up2, uk2, V=out[-2] if own else None,
