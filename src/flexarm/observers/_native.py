@@ -246,14 +246,11 @@ class LinksTwin(_Twin):
         if W is None:
             self._Wf = W = np.zeros(17 * n + 1 + n * n)
             self._Wfp = W.ctypes.data
-            self._Wf_in = W[:9 * n].reshape(9, n)
-            self._Wf_out = W[9 * n:12 * n].reshape(3, n)
-        X = self._Wf_in
-        X[0], X[1], X[2], X[3], X[4] = ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q
-        X[5], X[6], X[7], X[8] = q1, v1, q2, v2
+            self._Wf_in = W[:9 * n]
+        np.concatenate((ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q, q1, v1, q2, v2), out=self._Wf_in)
         self.lib.fsl_full_state(self.handle, self._Wfp)
-        out = self._Wf_out.copy()
-        return out[0], out[1], out[2], float(W[12 * n])
+        out = W[9 * n:12 * n + 1].copy()
+        return out[:n], out[n:2 * n], out[2 * n:3 * n], float(out[3 * n])
 
     def observer_law(self, obs_twin, prev, q21, v21, a2, u, tau_s, x1h, x2h, ref, regressor: bool):
         """One sample of ObserverTracking with its observer's update (``obs_twin``, an :class:`ObserverTwin`
@@ -265,23 +262,20 @@ class LinksTwin(_Twin):
             rn = self._Y.shape[1]
             self._Wo = W = np.zeros(27 * n + 2 + n * rn + n * n)
             self._Wop = W.ctypes.data
-            self._Wo_obs = W[:12 * n].reshape(12, n)
-            self._Wo_R = W[12 * n + 1:17 * n + 1].reshape(5, n)
-            self._Wo_out = W[17 * n + 1:22 * n + 1].reshape(5, n)
+            self._Wo_in, self._Wo_tau, self._Wo_x = W[:8 * n], W[8 * n:9 * n], W[9 * n:11 * n]
+            self._Wo_R = W[12 * n + 1:17 * n + 1]
             self._Wo_Y = W[22 * n + 2:22 * n + 2 + n * rn].reshape(n, rn)
-        B = self._Wo_obs
-        B[0:4] = prev.reshape(4, n)
-        B[4], B[5], B[6], B[7] = q21, v21, a2, u
+        np.concatenate((prev, q21, v21, a2, u), out=self._Wo_in)
         if tau_s is not None:
-            B[8] = tau_s
-        B[9], B[10] = x1h, x2h
-        R = self._Wo_R
-        R[0], R[1], R[2], R[3], R[4] = ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q
+            self._Wo_tau[:] = tau_s
+        np.concatenate((x1h, x2h), out=self._Wo_x)
+        np.concatenate((ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q), out=self._Wo_R)
         count = self.lib.fsl_observer_law(self.handle, obs_twin.handle, self._Wop, tau_s is not None, int(regressor))
-        obs = B.copy()
-        out = self._Wo_out.copy()
-        return (obs[0:4].ravel(), obs[9], obs[10], obs[11], count, float(W[12 * n]), out[0], out[1], out[2],
-                out[3], out[4], float(W[22 * n + 1]), self._Wo_Y.copy() if regressor else None)
+        C = W[:22 * n + 2].copy()  # one copy, the results are views of it
+        o = 17 * n + 1
+        return (C[:4 * n], C[9 * n:10 * n], C[10 * n:11 * n], C[11 * n:12 * n], count, float(C[12 * n]),
+                C[o:o + n], C[o + n:o + 2 * n], C[o + 2 * n:o + 3 * n], C[o + 3 * n:o + 4 * n], C[o + 4 * n:o + 5 * n],
+                float(C[22 * n + 1]), self._Wo_Y.copy() if regressor else None)
 
     def theta_derivatives(self, ref, q1, v1, q2, v2, mass: bool = False, regressor: bool = False):
         """(θd, θ̇d, θ̈d, s, e, M̂ or None, Y_d or None) at (q1, v1, q2, v2) for the reference sample ``ref``,
