@@ -14,7 +14,7 @@ import pytest
 
 import flexarm as fa
 from flexarm.control import _native_laws
-from flexarm.control._common import dot_cols, dot_rows, link_jet, shift, vdot
+from flexarm.control._common import dot_cols, dot_rows, link_jet, link_regressor, shift, vdot
 from flexarm.control.adaptive import AdaptiveController
 from flexarm.control.robust import RobustController
 from flexarm.flexjoint import thesis, with_drives
@@ -92,7 +92,8 @@ def test_kernel_regressor_and_jet_are_the_python_ones_bit_for_bit(case, lib):
     n = plant.n
     for _ in range(5):
         q, v, a, vr, q2, v2 = (rng.standard_normal(n) for _ in range(6))
-        np.testing.assert_array_equal(k.link_regressor(q, v, a, vr), plant.link_regressor(q, v, a, vr))
+        Y = link_regressor(plant, q, v, a, vr)
+        np.testing.assert_array_equal(k.link_regressor(q, v, a, vr), Y)
         a1, j1 = link_jet(plant, q, v, q2, v2)
         ka1, kj1 = k.link_jet(q, v, q2, v2, plant.stiffness, plant.link_damping)
         np.testing.assert_array_equal(ka1, a1)
@@ -244,3 +245,18 @@ def test_a_non_finite_input_is_reported_as_on_the_python_path(case, lib):
         assert law._kernel() is not None
         with pytest.raises(NonFiniteError, match="must be finite"):
             law(t, y_bad, r)
+
+
+def test_two_pass_slotine_li_regressor_equals_the_three_pass_one(case):
+    """_common.link_regressor (Y(q, w, a) - Y0(q, z), w, z = (v ± v_r)/2, gravity off in Y0) equals
+    FlexibleJointArm.link_regressor (RigidArm.regressor's Y(q, 0, a) + ¼[Y(q, v + v_r, 0) - Y(q, v - v_r, 0)]) to
+    1e-12 of the largest entry on random states, and Y0 π = C(q, v) v."""
+    _, plant, _ = case
+    arm, rng = plant.arm, np.random.default_rng(11)
+    for _ in range(10):
+        q, v, a, vr = arm.random_configuration(rng), *(rng.standard_normal(plant.n) for _ in range(3))
+        new, old = link_regressor(plant, q, v, a, vr), plant.link_regressor(q, v, a, vr)
+        np.testing.assert_allclose(new, old, rtol=0, atol=1e-12 * np.abs(old).max())
+        cv = arm.C(q, v) @ v
+        np.testing.assert_allclose(arm.velocity_regressor(q, v) @ arm.pi, cv, rtol=0,
+                                   atol=1e-12 * max(np.abs(cv).max(), 1.0))

@@ -29,6 +29,7 @@ import functools
 import math
 import re
 import warnings
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -59,6 +60,8 @@ def _joint_kind(shortname: str) -> str | None:
 
 
 _isfinite = math.isfinite
+#: RigidArm -> (its model with gravity off, data) for :meth:`RigidArm.velocity_regressor`
+_GRAVITY_FREE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def real_array(x, name: str) -> np.ndarray:
@@ -525,6 +528,27 @@ class RigidArm:
         Yp = reg(self.model, self.data, qp, v + v_ref, zero).reshape(shape)
         Y += 0.25 * (Yp - reg(self.model, self.data, qp, v - v_ref, zero).reshape(shape))
         return Y
+
+    def velocity_regressor(self, q, v) -> np.ndarray:
+        """Y0, shape (n, p), with ``Y0 π = C(q, v) v`` (no inertia and no gravity term): Pinocchio's regressor
+        at zero acceleration on a copy of the model with gravity off (its own data, made on first use).
+
+        With it the Slotine-Li regressor takes two passes instead of :meth:`regressor`'s three, by
+        polarisation of the symmetric bilinear C(q, ·)·: ``Y(q, v, v_r, a_r) = Y(q, w, a_r) - Y0(q, z)`` with
+        w = (v + v_r)/2, z = (v - v_r)/2 (equal to :meth:`regressor`'s form to round-off)."""
+        qp, v = self.config(q), self.check(v, "v")
+        model, data = self._gravity_free()
+        return pin.computeJointTorqueRegressor(model, data, qp, v, np.zeros(self.n)).reshape(self.n, self.pi.size)
+
+    def _gravity_free(self) -> tuple:
+        """(model with gravity off, its data), one per arm object (module-level weak cache: copies and pickles of
+        the arm do not share it)."""
+        pair = _GRAVITY_FREE.get(self)
+        if pair is None:
+            model = self.model.copy()
+            model.gravity = pin.Motion.Zero()
+            pair = _GRAVITY_FREE[self] = (model, model.createData())
+        return pair
 
     def base_parameters(self, *, drop_zero: bool = False, structural_zeros: Sequence[str] = (),
                         samples: int | None = None, seed: int = 0, tol: float = 1e-8) -> BaseParameters:

@@ -148,6 +148,16 @@ def derivatives_along(fn, q1, v1, a1, j1, h: float = 1e-4) -> tuple[np.ndarray, 
     return f0, (fp - fm) / (2 * h), (fp - 2 * f0 + fm) / h**2
 
 
+def link_regressor(model, q1, v1, a, v_ref) -> np.ndarray:
+    """Y_1 (n, r + n) of :meth:`FlexibleJointArm.link_regressor`, Y_1 [π_b; D] = M a + C(q1, q̇1) v_ref + G + D v_ref,
+    in two Pinocchio regressor passes instead of three (:meth:`RigidArm.velocity_regressor`):
+    Y_b = [Y(q1, w, a) - Y0(q1, z)] on the base columns, w = (q̇1 + v_ref)/2, z = (q̇1 - v_ref)/2 (equal to the
+    three-pass form to round-off; the compiled law steps do the same passes)."""
+    arm = model.arm
+    Y = arm.regressor(q1, (v1 + v_ref) * 0.5, a) - arm.velocity_regressor(q1, (v1 - v_ref) * 0.5)
+    return np.hstack([Y[:, arm.base_parameters().columns], np.diag(v_ref)])
+
+
 def shift(ref: ReferenceSample, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(q1d, q̇1d, q̈1d) at t + dt [rad, rad/s, rad/s²], each (n,), by the 4th-order Taylor expansion of
     :meth:`ReferenceSample.shifted` summed term by term, left to right (the order the compiled law kernels

@@ -23,27 +23,25 @@ using Vec = Eigen::VectorXd;
 using Mat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 
 struct Laws {
-  pinocchio::Model model, jet;
-  pinocchio::Data data, jdata;
+  pinocchio::Model model, jet, model0;  // model0: the law's model with gravity off
+  pinocchio::Data data, jdata, data0;
   int n = 0, p = 0, r = 0, r1 = 0;
   std::vector<long> cols;
   Vec zero, vq, vv, va, vt;
-  Mat Ya, Yp, Ym;
+  Mat Ya, Ym;
 
-  // Y_1 (n, r1) row-major: [Y_b(q, v, a, v_ref) | diag(v_ref)], RigidArm.regressor's polarisation
-  // Y(q, 0, a) + 0.25 (Y(q, v + vr, 0) - Y(q, v - vr, 0)), then the base columns (link_regressor).
+  // Y_1 (n, r1) row-major: [Y_b(q, v, a, v_ref) | diag(v_ref)] in two passes (_common.link_regressor):
+  // Y(q, (v + vr)/2, a) - Y0(q, (v - vr)/2, 0) (Y0: gravity off), then the base columns.
   void link_regressor(const double* q, const double* v, const double* a, const double* vr, double* out) {
-    for (int i = 0; i < n; ++i) { vq[i] = q[i]; va[i] = a[i]; }
-    Ya = pinocchio::computeJointTorqueRegressor(model, data, vq, zero, va);
-    for (int i = 0; i < n; ++i) vv[i] = v[i] + vr[i];
-    Yp = pinocchio::computeJointTorqueRegressor(model, data, vq, vv, zero);
-    for (int i = 0; i < n; ++i) vv[i] = v[i] - vr[i];
-    Ym = pinocchio::computeJointTorqueRegressor(model, data, vq, vv, zero);
+    for (int i = 0; i < n; ++i) { vq[i] = q[i]; va[i] = a[i]; vv[i] = (v[i] + vr[i]) * 0.5; }
+    Ya = pinocchio::computeJointTorqueRegressor(model, data, vq, vv, va);
+    for (int i = 0; i < n; ++i) vv[i] = (v[i] - vr[i]) * 0.5;
+    Ym = pinocchio::computeJointTorqueRegressor(model0, data0, vq, vv, zero);
     for (int i = 0; i < n; ++i) {
       double* row = out + static_cast<std::ptrdiff_t>(i) * r1;
       for (int k = 0; k < r; ++k) {
         const long c = cols[k];
-        row[k] = Ya(i, c) + 0.25 * (Yp(i, c) - Ym(i, c));
+        row[k] = Ya(i, c) - Ym(i, c);
       }
       for (int k = 0; k < n; ++k) row[r + k] = (k == i) ? vr[i] : 0.0;
     }
@@ -159,7 +157,7 @@ void lyapunov_parts(Laws& L, const double* q1, const double* q2, const double* q
 
 extern "C" {
 
-int fl_abi_version() { return 3; }
+int fl_abi_version() { return 4; }
 
 void* fl_create(const char* model_str, std::size_t len, const char* jet_str, std::size_t jet_len, int n,
                 const long* cols, int r) {
@@ -169,6 +167,9 @@ void* fl_create(const char* model_str, std::size_t len, const char* jet_str, std
     L->jet.loadFromString(std::string(jet_str, jet_len));
     if (L->model.nq != n || L->model.nv != n || L->jet.nq != n || L->jet.nv != n) { delete L; return nullptr; }
     L->data = pinocchio::Data(L->model);
+    L->model0 = L->model;
+    L->model0.gravity.setZero();
+    L->data0 = pinocchio::Data(L->model0);
     L->jdata = pinocchio::Data(L->jet);
     L->n = n;
     L->p = 10 * (L->model.njoints - 1);

@@ -37,7 +37,7 @@ import numpy as np
 from flexarm import native
 
 SOURCE = Path(__file__).with_name("_laws.cpp")
-ABI_VERSION = 3
+ABI_VERSION = 4
 WHAT = "law kernels (chapters 3, 4, 6)"
 
 

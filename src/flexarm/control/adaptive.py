@@ -70,6 +70,7 @@ from flexarm.control._common import (
     dot_rows,
     finite_sum,
     link_jet,
+    link_regressor,
     shift,
     vdot,
 )
@@ -310,7 +311,7 @@ class AdaptiveController(LinkMotorLaw):
     def _link_terms_rows(self, rq, rdq, rddq, q1, v1):
         vr1 = rdq + self.lam * (rq - q1)
         ar1 = rddq + self.lam * (rdq - v1)
-        return self.model.link_regressor(q1, v1, ar1, vr1), vr1 - v1
+        return link_regressor(self.model, q1, v1, ar1, vr1), vr1 - v1
 
 
     # ------------------------------------------------------------------ the law

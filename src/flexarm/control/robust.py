@@ -53,6 +53,7 @@ from flexarm.control._common import (
     dot_rows,
     finite_sum,
     link_jet,
+    link_regressor,
     shift,
     vdot,
 )
@@ -262,7 +263,7 @@ class RobustController(LinkMotorLaw):
         vr1 = rdq + lam * (rq - q1)
         ar1 = rddq + lam * (rdq - v1)
         s1 = vr1 - v1
-        Y = self.model.link_regressor(q1, v1, ar1, vr1)
+        Y = link_regressor(self.model, q1, v1, ar1, vr1)
         d = self.delta(t)
         xi = dot_cols(Y, s1)
         rho1 = self.rho[self.i_link]
