@@ -260,3 +260,31 @@ def test_two_pass_slotine_li_regressor_equals_the_three_pass_one(case):
         cv = arm.C(q, v) @ v
         np.testing.assert_allclose(arm.velocity_regressor(q, v) @ arm.pi, cv, rtol=0,
                                    atol=1e-12 * max(np.abs(cv).max(), 1.0))
+
+
+def test_copies_share_no_stale_constants_and_pickles_drop_the_kernel(case, lib):
+    """frozen() (a copy with zero gains) and the law alternate on the frame they share: each call rewrites the
+    constants the other changed, so both stay the Python path's; a law restored from its pickling state finds
+    its kernel again."""
+    _, plant, ref = case
+    fast = AdaptiveController.default(plant, sample_time=T, reference=ref)
+    slow = AdaptiveController.default(plant, sample_time=T, reference=ref)
+    slow.native = False
+    samples = _states(plant, ref, 6, seed=12)
+    for law in (fast, slow):
+        law.reset(samples[0][0], samples[0][1], samples[0][2])
+        law(*samples[0])
+    fast_frozen, slow_frozen = fast.frozen(), slow.frozen()
+    for law in (fast_frozen, slow_frozen):
+        law.reset(samples[1][0], samples[1][1], samples[1][2])
+    for t, y, r in samples[1:]:
+        for a, b in ((fast, slow), (fast_frozen, slow_frozen)):
+            np.testing.assert_array_equal(a(t, y, r), b(t, y, r))
+    np.testing.assert_array_equal(fast_frozen.p_hat, fast_frozen.p_init)
+    state = fast.__getstate__()  # what pickle and deepcopy take: no kernel handle, no addresses
+    assert "_compiled" not in state and "_frames" not in state and "_compiled" in fast.__dict__
+    again = object.__new__(AdaptiveController)
+    again.__dict__.update(state)
+    t, y, r = samples[-1]
+    np.testing.assert_array_equal(again(t + T, y, r), slow(t + T, y, r))
+    assert again._kernel() is not None

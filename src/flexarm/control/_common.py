@@ -42,6 +42,22 @@ def gain(value, model, name: str, *, positive: bool = True) -> np.ndarray:
 _UNDECIDED = object()
 
 
+def native_frame(law, kernel, step: str) -> _native_laws.Frame:
+    """``law``'s own input frame of the compiled ``step`` (made on first use, again for another kernel)."""
+    f = law.__dict__.get("_frames")
+    if f is None or f[0] is not kernel:
+        f = law._frames = (kernel, _native_laws.Frame(kernel.input_sizes[step]))
+    return f[1]
+
+
+def without_kernel(state: dict) -> dict:
+    """A law's ``__dict__`` for pickling: without its compiled kernel and input frame (addresses)."""
+    state = state.copy()
+    state.pop("_compiled", None)
+    state.pop("_frames", None)
+    return state
+
+
 class LinkMotorLaw(Law):
     """Set-up shared by the laws of chapters 3-4, which measure links and motors and use
     e = q_d - q, q̇r = q̇d + Λe, s = q̇r - q̇ with one Λ for links and motors (3.2.2)/(4.2.3).
@@ -79,9 +95,7 @@ class LinkMotorLaw(Law):
 
     def __getstate__(self):
         """Pickles leave the compiled kernel behind (the unpickled law finds its own when it runs)."""
-        state = self.__dict__.copy()
-        state.pop("_compiled", None)
-        return state
+        return without_kernel(self.__dict__)
 
     def _check_time(self, t: float) -> None:
         """The law integrates its own states at ``sample_time``: refuse to be called at another rate."""

@@ -112,21 +112,17 @@ class LawKernel:
             raise RuntimeError("the law kernel could not load the Pinocchio models")
         self.handle = handle
         weakref.finalize(self, lib.fl_destroy, handle)
-        # per-step input and output buffers (the calls hold the GIL: one step at a time), their addresses
+        # per-step output buffers (the calls hold the GIL: one step at a time) and the input sizes
         n, r1 = self.n, self.r1
         sizes = {"adaptive": (17 * n + 2 * self.size + 2, 6 * n + 2 * self.size + n * r1 + 2),
                  "robust": (16 * n + 2 * self.size + 4, 14 * n + 2 * r1 + 2),
                  "hinf": (18 * n + 3 * n * n, 4 * n),
                  "rigid": (6 * n + 4 * n * n, 2 * n)}
-        self._buffers = {}
-        for key, (size_in, size_out) in sizes.items():
-            buf_in, buf_out = np.empty(size_in), np.empty(size_out)
-            self._buffers[key] = (buf_in, buf_in.ctypes.data, buf_out, buf_out.ctypes.data)
-
-    def inputs(self, step: str) -> np.ndarray:
-        """The input buffer of ``step`` ("adaptive", "robust", "hinf"): fill it (``np.concatenate(..., out=)``)
-        and call the step."""
-        return self._buffers[step][0]
+        self.input_sizes = {key: size_in for key, (size_in, _) in sizes.items()}
+        self._out = {}
+        for key, (_, size_out) in sizes.items():
+            buf_out = np.empty(size_out)
+            self._out[key] = (buf_out, buf_out.ctypes.data)
 
     def link_regressor(self, q, v, a, v_ref) -> np.ndarray:
         """Y_1 (n, r + n) of :meth:`FlexibleJointArm.link_regressor` (trusted float64 (n,) inputs)."""
@@ -142,31 +138,61 @@ class LawKernel:
         self.lib.fl_link_jet(self.handle, *(x.ctypes.data for x in args), a1.ctypes.data, j1.ctypes.data)
         return a1, j1
 
-    def adaptive(self, eden: float) -> np.ndarray:
-        """One analytic :class:`AdaptiveController` step on :meth:`inputs` ("adaptive", layout in ``_laws.cpp``):
-        a fresh (6n + 2 size + n r1 + 2,) array."""
-        _, p_in, out, p_out = self._buffers["adaptive"]
-        self.lib.fl_adaptive(self.handle, p_in, eden, p_out)
+    def adaptive(self, frame: Frame, eden: float) -> np.ndarray:
+        """One analytic :class:`AdaptiveController` step on ``frame`` (layout in ``_laws.cpp``): a fresh
+        (6n + 2 size + n r1 + 2,) array."""
+        out, p_out = self._out["adaptive"]
+        self.lib.fl_adaptive(self.handle, frame.ptr, eden, p_out)
         return out.copy()
 
-    def robust(self, h: float) -> np.ndarray:
-        """One analytic :class:`RobustController` step on :meth:`inputs` ("robust"): a fresh (14n + 2 r1 + 2,) array."""
-        _, p_in, out, p_out = self._buffers["robust"]
-        self.lib.fl_robust(self.handle, p_in, h, p_out)
+    def robust(self, frame: Frame, h: float) -> np.ndarray:
+        """One analytic :class:`RobustController` step on ``frame``: a fresh (14n + 2 r1 + 2,) array."""
+        out, p_out = self._out["robust"]
+        self.lib.fl_robust(self.handle, frame.ptr, h, p_out)
         return out.copy()
 
-    def hinf(self, feedback: int, robust: int, gravity: int) -> np.ndarray:
-        """One :class:`FlexibleHinf` step on :meth:`inputs` ("hinf"): u, q2d, s_m, t_robust, a fresh (4n,) array."""
-        _, p_in, out, p_out = self._buffers["hinf"]
-        self.lib.fl_hinf(self.handle, p_in, feedback, robust, gravity, p_out)
+    def hinf(self, frame: Frame, feedback: int, robust: int, gravity: int) -> np.ndarray:
+        """One :class:`FlexibleHinf` step on ``frame``: u, q2d, s_m, t_robust, a fresh (4n,) array."""
+        out, p_out = self._out["hinf"]
+        self.lib.fl_hinf(self.handle, frame.ptr, feedback, robust, gravity, p_out)
         return out.copy()
 
-    def rigid(self, measured: bool) -> np.ndarray:
-        """One :class:`RigidHinf`/:class:`RigidH2` step on :meth:`inputs` ("rigid"): u, s, a fresh (2n,) array."""
-        _, p_in, out, p_out = self._buffers["rigid"]
-        self.lib.fl_rigid(self.handle, p_in, 1 if measured else 0, p_out)
+    def rigid(self, frame: Frame, measured: bool) -> np.ndarray:
+        """One :class:`RigidHinf`/:class:`RigidH2` step on ``frame``: u, s, a fresh (2n,) array."""
+        out, p_out = self._out["rigid"]
+        self.lib.fl_rigid(self.handle, frame.ptr, 1 if measured else 0, p_out)
         return out.copy()
 
+
+class Frame:
+    """One law's input buffer of one compiled step (``buf``, its address ``ptr``): the law writes the per-sample
+    entries every call and the constant ones (gains, bounds, the models' parameters) through :meth:`constants`,
+    which rewrites a segment only when the law or one of its objects changed (compared by identity: a gain
+    reassigned, ``frozen()``'s zero gains, another law sharing the frame).
+
+    Parameters
+    ----------
+    size : int
+        Length of the step's input (``LawKernel.input_sizes``).
+    """
+
+    __slots__ = ("_segments", "buf", "ptr")
+
+    def __init__(self, size: int):
+        self.buf = np.empty(size)
+        self.ptr = self.buf.ctypes.data
+        self._segments: dict[int, tuple] = {}
+
+    def constants(self, owner, start: int, items: tuple) -> None:
+        """Write ``items`` (arrays and floats, concatenated) at ``start`` unless the same ``owner`` wrote the same
+        objects there last."""
+        ids = (id(owner), *map(id, items))  # the stored items stay alive: their ids cannot be reused meanwhile
+        last = self._segments.get(start)
+        if last is not None and last[0] == ids:
+            return
+        flat = np.concatenate([np.ravel(np.asarray(x, dtype=float)) for x in items])
+        self.buf[start:start + flat.size] = flat
+        self._segments[start] = (ids, owner, items)
 
 _KERNELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 

@@ -71,6 +71,7 @@ from flexarm.control._common import (
     finite_sum,
     link_jet,
     link_regressor,
+    native_frame,
     shift,
     vdot,
 )
@@ -323,11 +324,13 @@ class AdaptiveController(LinkMotorLaw):
         if (kernel := self._kernel()) is not None:  # the analytic step compiled (same operations, same order)
             jmod, plant = self.jet_model, self.truth
             own = plant.link_arm(t) is self.model.arm  # V_s, V_e from the kernel's M(q1) (same model)
-            np.concatenate((q1, v1, q2, v2, ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q, p, self.gain_full, lam,
-                            self.kd1, self.kd2, jmod.stiffness, jmod.link_damping, plant.rotor_inertia,
-                            plant.stiffness, self.ks_min, (self.T, 1.0 if own else 0.0)),
-                           out=kernel.inputs("adaptive"))
-            out = kernel.adaptive(self._eps_den(t))
+            frame, m = native_frame(self, kernel, "adaptive"), 9 * n + p.size
+            buf = frame.buf
+            np.concatenate((q1, v1, q2, v2, ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q, p), out=buf[:m])
+            frame.constants(self, m, (self.gain_full, lam, self.kd1, self.kd2, jmod.stiffness, jmod.link_damping,
+                                      plant.rotor_inertia, plant.stiffness, self.ks_min, self.T))
+            buf[-1] = 1.0 if own else 0.0
+            out = kernel.adaptive(frame, self._eps_den(t))
             if finite_sum(out[:n]):  # else the Python path reports the non-finite input (or returns the same)
                 q2d, dq2d, ddq2d, s1, s2 = out[n:6 * n].reshape(5, n)
                 end = 6 * n + p.size + n * kernel.r1

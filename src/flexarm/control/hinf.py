@@ -59,6 +59,8 @@ from flexarm.control._common import (
     dot_rows,
     finite_sum,
     gain,
+    native_frame,
+    without_kernel,
 )
 from flexarm.control.hinf_design import HinfDesign
 from flexarm.dynamics import RigidArm
@@ -355,18 +357,17 @@ class RigidHinf(Law):
 
     def __getstate__(self):
         """Pickles leave the compiled kernel behind (the unpickled law finds its own when it runs)."""
-        state = self.__dict__.copy()
-        state.pop("_compiled", None)
-        return state
+        return without_kernel(self.__dict__)
 
     def torque(self, q1, v1, ref) -> np.ndarray:
         """The law as a function of the state and a ReferenceSample (used by ``__call__`` and by
         continuous-time checks)."""
         if (kernel := self._kernel()) is not None:
             link, n = self.link, self.n
-            np.concatenate((q1, v1, ref.q, ref.dq, ref.ddq, link.K.ravel(), link.Ge.ravel(), link.Gv.ravel(),
-                            self.J_add.ravel(), self.D), out=kernel.inputs("rigid"))
-            out = kernel.rigid(self.evaluate_at == "measured")
+            frame = native_frame(self, kernel, "rigid")
+            np.concatenate((q1, v1, ref.q, ref.dq, ref.ddq), out=frame.buf[:5 * n])
+            frame.constants(self, 5 * n, (link.K, link.Ge, link.Gv, self.J_add, self.D))
+            out = kernel.rigid(frame, self.evaluate_at == "measured")
             if finite_sum(out[:n]):  # else the Python path reports the non-finite input (or returns the same)
                 self._last = {"s": out[n:]}
                 return out[:n]
@@ -596,23 +597,21 @@ class FlexibleHinf(Law):
 
     def __getstate__(self):
         """Pickles leave the compiled kernel behind (the unpickled law finds its own when it runs)."""
-        state = self.__dict__.copy()
-        state.pop("_compiled", None)
-        return state
+        return without_kernel(self.__dict__)
 
     def torque(self, q1, v1, q2, v2, ref) -> np.ndarray:
         """The law from the state (q1, v1 ignored by the motor-only law) and a ReferenceSample."""
         m = self.model
         if (kernel := self._kernel()) is not None:
-            link = self.link
+            link, n = self.link, self.n
             if q1 is None:
                 q1 = v1 = ref.q  # not read by the motor-only law
-            np.concatenate((q1, v1, q2, v2, ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q, link.K.ravel(), link.Ge.ravel(),
-                            link.Gv.ravel(), m.rotor_inertia, m.motor_damping, m.stiffness, m.link_damping, self.kp,
-                            self.rho_J, self.rho_D, self.rho_K, self.phi), out=kernel.inputs("hinf"))
-            out = kernel.hinf(_FEEDBACK.index(self.feedback), _ROBUST_CODES.index(self.robust),
+            frame = native_frame(self, kernel, "hinf")
+            np.concatenate((q1, v1, q2, v2, ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q), out=frame.buf[:9 * n])
+            frame.constants(self, 9 * n, (link.K, link.Ge, link.Gv, m.rotor_inertia, m.motor_damping, m.stiffness,
+                                          m.link_damping, self.kp, self.rho_J, self.rho_D, self.rho_K, self.phi))
+            out = kernel.hinf(frame, _FEEDBACK.index(self.feedback), _ROBUST_CODES.index(self.robust),
                               GRAVITY_FORMS.index(self.gravity))
-            n = self.n
             if finite_sum(out[:n]):  # else the Python path reports the non-finite input (or returns the same)
                 self._last = {"q2d": out[n:2 * n], "s_m": out[2 * n:3 * n], "t_robust": out[3 * n:]}
                 return out[:n]

@@ -54,6 +54,7 @@ from flexarm.control._common import (
     finite_sum,
     link_jet,
     link_regressor,
+    native_frame,
     shift,
     vdot,
 )
@@ -316,11 +317,15 @@ class RobustController(LinkMotorLaw):
         plant = self.truth
         own = plant.link_arm(t) is self.model.arm  # V from the kernel's M(q1) (same model)
         d = self.delta(t + 0.0)
-        np.concatenate((q1, v1, q2, v2, ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q, self.lam, self.kd1, self.kd2,
-                        jmod.stiffness, jmod.link_damping, self.rho, self.p_bar,
-                        (d, self.delta(t + h), self.delta(t + -h)), plant.rotor_inertia, plant.stiffness,
-                        (1.0 if own else 0.0,)), out=kernel.inputs("robust"))
-        out = kernel.robust(h)
+        frame, size = native_frame(self, kernel, "robust"), self.rho.size
+        buf, m = frame.buf, 14 * n + 2 * size
+        np.concatenate((q1, v1, q2, v2, ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q), out=buf[:9 * n])
+        frame.constants(self, 9 * n, (self.lam, self.kd1, self.kd2, jmod.stiffness, jmod.link_damping, self.rho,
+                                      self.p_bar))
+        buf[m:m + 3] = d, self.delta(t + h), self.delta(t + -h)
+        frame.constants(self, m + 3, (plant.rotor_inertia, plant.stiffness))
+        buf[-1] = 1.0 if own else 0.0
+        out = kernel.robust(frame, h)
         if not finite_sum(out[:n]):  # the Python path reports the non-finite input (or returns the same torque)
             return None
         u, q2d, dq2d, ddq2d, s1, s2, ks_hat, _, uk2, _ = out[:10 * n].reshape(10, n)  # (w, ξk2: in the allowance)
