@@ -36,9 +36,9 @@ import numpy as np
 
 from flexarm import native
 
-SOURCE = Path(__file__).with_name("_sliding.cpp")
 ABI_VERSION = 3
 WHAT = "sliding observer and tracking kernels"
+SOURCE = native.register(Path(__file__).with_name("_sliding.cpp"), abi=ABI_VERSION, what=WHAT)
 
 
 def _declare(lib) -> None:
