@@ -36,9 +36,10 @@ import numpy as np
 
 from flexarm import native
 
-SOURCE = Path(__file__).with_name("_laws.cpp")
 ABI_VERSION = 4
 WHAT = "law kernels (chapters 3, 4, 6)"
+#: the kernel's source, registered for ``flexarm compile`` (:func:`flexarm.native.build_all`)
+SOURCE = native.register(Path(__file__).with_name("_laws.cpp"), abi=ABI_VERSION, what=WHAT)
 
 
 def _declare(lib) -> None:
