@@ -288,3 +288,30 @@ def test_copies_share_no_stale_constants_and_pickles_drop_the_kernel(case, lib):
     t, y, r = samples[-1]
     np.testing.assert_array_equal(again(t + T, y, r), slow(t + T, y, r))
     assert again._kernel() is not None
+
+
+@pytest.mark.parametrize("law_cls", [AdaptiveController, RobustController])
+def test_the_reordered_path_equals_the_old_formulas(case, law_cls, monkeypatch):
+    """The laws with the old formulas (three-pass regressor, BLAS products, ReferenceSample.shifted) against the
+    current path (compiled or not: bitwise the same) on states near the reference: u to 1e-12 of max|u|, q̈2d
+    to 1e-10 of its largest entry (the central second difference amplifies the reordering's round-off by
+    1/h²; measured: u 2-6e-14, q̈2d 3e-14..1.3e-12)."""
+    import flexarm.control.adaptive as adaptive_mod
+    import flexarm.control.robust as robust_mod
+
+    _, plant, ref = case
+    samples = _states(plant, ref, 10, seed=13)
+    new = law_cls.default(plant, sample_time=T, reference=ref)
+    u_new, logs_new = _run(new, samples)
+    mod = adaptive_mod if law_cls is AdaptiveController else robust_mod
+    monkeypatch.setattr(mod, "link_regressor", lambda model, q, v, a, vr: model.link_regressor(q, v, a, vr))
+    monkeypatch.setattr(mod, "dot_rows", lambda A, x: A @ x)
+    monkeypatch.setattr(mod, "dot_cols", lambda A, x: A.T @ x)
+    monkeypatch.setattr(mod, "shift", lambda r, dt: tuple(r.shifted(dt)[1:4]))
+    monkeypatch.setattr(mod, "vdot", lambda a, b: float(a @ b))
+    old = law_cls.default(plant, sample_time=T, reference=ref)
+    old.native = False
+    u_old, logs_old = _run(old, samples)
+    np.testing.assert_allclose(u_new, u_old, rtol=0, atol=1e-12 * np.abs(u_old).max())
+    dd_new, dd_old = (np.array([lg["ddq2d"] for lg in logs]) for logs in (logs_new, logs_old))
+    np.testing.assert_allclose(dd_new, dd_old, rtol=0, atol=1e-10 * np.abs(dd_old).max())
