@@ -184,16 +184,21 @@ def shift(ref: ReferenceSample, dt: float) -> tuple[np.ndarray, np.ndarray, np.n
         (ref.ddq + c1 * ref.d3q) + c2 * ref.d4q
 
 
+_accumulate = np.add.accumulate  # cumsum's ufunc: left-to-right running sums
+
+
 def dot_rows(A: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``A @ x`` (A (m, k), x (k,) -> (m,)) with each row summed left to right (a cumulative sum), the order
-    the compiled law kernels use, so that both round alike (BLAS's order is its own)."""
-    return np.cumsum(A * x, axis=1)[:, -1]
+    the compiled law kernels use, so that both round alike (BLAS's order is its own). ``np.add.accumulate``
+    along the first axis of the transposed products: the same sequential sums as ``cumsum`` along the rows,
+    with less dispatch."""
+    return _accumulate((A * x).T, axis=0)[-1]
 
 
 def dot_cols(A: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``A.T @ x`` (A (m, k), x (m,) -> (k,)) with each column summed top to bottom (a cumulative sum), the
     order the compiled law kernels use."""
-    return np.cumsum(A * x[:, None], axis=0)[-1]
+    return _accumulate(A * x[:, None], axis=0)[-1]
 
 
 def finite_sum(x: np.ndarray) -> bool:
@@ -205,7 +210,7 @@ def finite_sum(x: np.ndarray) -> bool:
 
 def vdot(a: np.ndarray, b: np.ndarray) -> float:
     """``a @ b`` (both (k,)) summed left to right (a cumulative sum), the order the compiled law kernels use."""
-    return float(np.cumsum(a * b)[-1])
+    return float(_accumulate(a * b)[-1])
 
 
 class BackwardDifference:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flexarm.control._common import Law, gain
+from flexarm.control._common import Law, dot_rows, gain
 from flexarm.errors import ConfigError
 from flexarm.protocols import CompiledLaw
 
@@ -127,7 +127,7 @@ class PDGravity(Law):
         q1d, dq1d = ref.q, ref.dq
         # one Pinocchio pass: the gravity derivatives ∂G/∂q and G itself
         g, dG = self._gravity(q1d if self._config is None else self._config(q1d))
-        dg = np.cumsum(dG * dq1d, axis=1)[:, -1]  # ∂G/∂q q̇1d, summed left to right
+        dg = dot_rows(dG, dq1d)  # ∂G/∂q q̇1d, summed left to right (the compiled kernel's order)
         return ((self.kp * (q1d - y.q2) + self.kv * (dq1d - y.v2)) + self._c_g * g) + self._c_dg * dg
 
     def compiled(self) -> CompiledLaw | None:
