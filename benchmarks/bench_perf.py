@@ -72,8 +72,8 @@ import flexarm as fa
 import flexarm.scenarios.ch3 as ch3
 import flexarm.scenarios.ch5 as c5
 from flexarm.control import PDGravity
-from flexarm.flexjoint import FlexibleJointArm, thesis, with_drives
-from flexarm.scenarios.baselines import flexible_panda
+from flexarm.flexjoint import thesis, with_drives
+from flexarm.scenarios.baselines import flexible_panda, serial_chain
 from flexarm.signals import ReferenceSample
 from flexarm.sim import simulate
 from flexarm.sim.loop import measurement
@@ -505,23 +505,6 @@ def run_case(name, plant, make_law, ref, T: float, rounds: int, with_mujoco: boo
 
 
 # ----------------------------------------------------------------------------- set-up (step sizing)
-def chain_plant(n: int):
-    """A serial chain of n revolute 0.5 kg rods of 0.1 m (axes alternating y/x), Ks 1000, Jm 1e-3 (the long
-    chain of tests/test_numerics.py)."""
-    parts = [f'<robot name="chain{n}">', '<link name="base"/>']
-    for i in range(n):
-        parts.append(f'<link name="l{i}"><inertial><origin xyz="0 0 0.05"/><mass value="0.5"/>'
-                     '<inertia ixx="1e-3" iyy="1e-3" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial></link>')
-        parts.append(f'<joint name="j{i}" type="revolute"><parent link="{"base" if i == 0 else f"l{i - 1}"}"/>'
-                     f'<child link="l{i}"/><origin xyz="0 0 {0 if i == 0 else 0.1}"/>'
-                     f'<axis xyz="{"0 1 0" if i % 2 == 0 else "1 0 0"}"/>'
-                     '<limit lower="-3" upper="3" effort="100" velocity="2"/></joint>')
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the loader's end-effector notice
-        arm = fa.load("\n".join([*parts, "</robot>"]))
-    return FlexibleJointArm(arm, stiffness=1000.0, rotor_inertia=1e-3, link_damping=0.01, motor_damping=0.1)
-
-
 def setup_rows(rounds: int) -> list[dict]:
     """Step sizing over the 16 mode points [ms]: all eigenvalues at every point with one BLAS thread (the
     sizing before the bound), the same with the BLAS's own threads (before single-threaded BLAS), and the
@@ -534,7 +517,7 @@ def setup_rows(rounds: int) -> list[dict]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the URDF damping notice
         ur5 = with_drives(fa.load("ur5"))
-    chain = chain_plant(28)
+    chain = serial_chain(28)
     arms = [("scara2", scara, cartesian_square(profile="literal")),
             ("panda", panda, rest_to_rest(q0, q0 + np.array([0.5, 0.3, -0.4, 0.4, 0.5, -0.3, 0.6]), 2.0, order=7)),
             ("ur5 drives", ur5, rest_to_rest(ur5.arm.neutral(), ur5.arm.neutral() + 0.3, 1.0)),

@@ -11,36 +11,14 @@ import warnings
 import numpy as np
 import pytest
 
-import flexarm as fa
 from _cases import BlowsAt
 from flexarm.control import Law, PDGravity
 from flexarm.errors import ConfigError, DivergenceError, NonFiniteError
-from flexarm.flexjoint import FlexibleJointArm, thesis
-from flexarm.scenarios.baselines import flexible_panda
+from flexarm.flexjoint import thesis
+from flexarm.scenarios.baselines import flexible_panda, serial_chain
 from flexarm.sim import ClosedLoop, Sensors, TorqueDisturbance, simulate, sizing
 from flexarm.sim.loop import fastest_mode, mode_points
 from flexarm.trajectories import rest_to_rest
-
-
-def chain_urdf(n: int, length: float = 0.1, mass: float = 0.5) -> str:
-    """A serial chain of n revolute links (axes alternating y/x), each a 0.5 kg rod of 0.1 m."""
-    parts = [f'<robot name="chain{n}">', '<link name="base"/>']
-    for i in range(n):
-        parts.append(f'<link name="l{i}"><inertial><origin xyz="0 0 {length / 2}"/><mass value="{mass}"/>'
-                     '<inertia ixx="1e-3" iyy="1e-3" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial></link>')
-        parent = "base" if i == 0 else f"l{i - 1}"
-        axis = "0 1 0" if i % 2 == 0 else "1 0 0"
-        parts.append(f'<joint name="j{i}" type="revolute"><parent link="{parent}"/><child link="l{i}"/>'
-                     f'<origin xyz="0 0 {0 if i == 0 else length}"/><axis xyz="{axis}"/>'
-                     '<limit lower="-3" upper="3" effort="100" velocity="2"/></joint>')
-    return "\n".join([*parts, "</robot>"])
-
-
-def chain_plant(n: int) -> FlexibleJointArm:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the loader's end-effector notice
-        arm = fa.load(chain_urdf(n))
-    return FlexibleJointArm(arm, stiffness=1000.0, rotor_inertia=1e-3, link_damping=0.01, motor_damping=0.1)
 
 
 class Zero(Law):
@@ -69,7 +47,7 @@ def test_largest_eigenvalue_sizing_equals_the_exact_eigenvalues(panda):
     scara = thesis.scara2()
     cases = [(plant, rest_to_rest(q0, q0 + 0.3, 1.0)),
              (scara, rest_to_rest(scara.arm.neutral(), scara.arm.neutral() + np.array([0.3, -0.8]), 1.0))]
-    chain = chain_plant(40)
+    chain = serial_chain(40)
     cases.append((chain, rest_to_rest(chain.arm.neutral(), chain.arm.neutral() + 0.3, 1.0)))
     for p, ref in cases:
         stack = sizing.linearised_stack(p, mode_points(ref))
@@ -89,7 +67,7 @@ def test_a_200_link_chain_sets_up_in_seconds():
     """A 200-link chain (800 states): ClosedLoop's set-up (fastest mode over 16 points + substeps) took 279 s
     and 3 GB with all eigenvalues; the largest-only sizing takes seconds. The sized step obeys h·|λ| <= 0.5
     with the fewest substeps, and a 10 ms run is finite."""
-    plant = chain_plant(200)
+    plant = serial_chain(200)
     ref = rest_to_rest(plant.arm.neutral(), plant.arm.neutral() + 0.1, 1.0)
     T = 0.002
     start = time.perf_counter()

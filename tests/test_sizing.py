@@ -11,29 +11,13 @@ import pytest
 
 import flexarm as fa
 from flexarm.control import Law
-from flexarm.flexjoint import FlexibleJointArm, thesis, with_drives
-from flexarm.scenarios.baselines import flexible_panda
+from flexarm.flexjoint import thesis, with_drives
+from flexarm.scenarios.baselines import flexible_panda, serial_chain
 from flexarm.sim import ClosedLoop, Sensors, sizing
 from flexarm.sim.loop import fastest_mode, mode_points
 from flexarm.trajectories import rest_to_rest
 
 SAMPLE_TIMES = (0.0005, 0.001, 0.002, 0.005)
-
-
-def chain(n: int) -> FlexibleJointArm:
-    """The serial chain of tests/test_numerics.py: n revolute 0.5 kg rods of 0.1 m, axes alternating y/x."""
-    parts = [f'<robot name="chain{n}">', '<link name="base"/>']
-    for i in range(n):
-        parts.append(f'<link name="l{i}"><inertial><origin xyz="0 0 0.05"/><mass value="0.5"/>'
-                     '<inertia ixx="1e-3" iyy="1e-3" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial></link>')
-        parts.append(f'<joint name="j{i}" type="revolute"><parent link="{"base" if i == 0 else f"l{i - 1}"}"/>'
-                     f'<child link="l{i}"/><origin xyz="0 0 {0 if i == 0 else 0.1}"/>'
-                     f'<axis xyz="{"0 1 0" if i % 2 == 0 else "1 0 0"}"/>'
-                     '<limit lower="-3" upper="3" effort="100" velocity="2"/></joint>')
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the loader's end-effector notice
-        arm = fa.load("\n".join([*parts, "</robot>"]))
-    return FlexibleJointArm(arm, stiffness=1000.0, rotor_inertia=1e-3, link_damping=0.01, motor_damping=0.1)
 
 
 def exact_all(stack) -> np.ndarray:
@@ -61,7 +45,7 @@ def arms():
         panda, q0 = flexible_panda()
         ur5 = with_drives(fa.load("ur5"))
     scara, one = thesis.scara2(), thesis.one_link()
-    long = chain(28)
+    long = serial_chain(28)
     return [("one_link", one, rest_to_rest(0.0, 0.5, 1.0)),
             ("scara2", scara, rest_to_rest(scara.arm.neutral(), scara.arm.neutral() + np.array([0.3, -0.8]), 1.0)),
             ("panda", panda, rest_to_rest(q0, q0 + np.array([0.5, 0.3, -0.4, 0.4, 0.5, -0.3, 0.6]), 1.5, order=7)),
@@ -116,7 +100,7 @@ def _random_plants():
         panda, _ = flexible_panda()
         ur5 = with_drives(fa.load("ur5"), link_damping="keep")
     scara = thesis.scara2()
-    out = [scara, scara.replace(rotor_inertia=[1.8, 1e-9]), panda, ur5, chain(12),
+    out = [scara, scara.replace(rotor_inertia=[1.8, 1e-9]), panda, ur5, serial_chain(12),
            panda.replace(stiffness=panda.stiffness * 1e-3)]
     for base in (scara, panda, ur5):
         for _ in range(3):

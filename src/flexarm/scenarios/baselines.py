@@ -49,6 +49,34 @@ def flexible_panda(frequency: float = 60.0, rotor_inertia: float = 0.5, motor_da
                             name=f"flexible panda ({frequency:g} rad/s)"), q0
 
 
+def serial_chain_urdf(n: int, length: float = 0.1, mass: float = 0.5) -> str:
+    """URDF text of a serial chain of ``n`` revolute links (axes alternating y/x), each a rod of ``mass`` [kg]
+    and ``length`` [m] (inertia 1e-3, 1e-3, 1e-4 kg m²), limits ±3 rad: the long-chain case of the numerics
+    tests and of the set-up benchmark."""
+    parts = [f'<robot name="chain{n}">', '<link name="base"/>']
+    for i in range(n):
+        parts.append(f'<link name="l{i}"><inertial><origin xyz="0 0 {length / 2}"/><mass value="{mass}"/>'
+                     '<inertia ixx="1e-3" iyy="1e-3" izz="1e-4" ixy="0" ixz="0" iyz="0"/></inertial></link>')
+        parent = "base" if i == 0 else f"l{i - 1}"
+        axis = "0 1 0" if i % 2 == 0 else "1 0 0"
+        parts.append(f'<joint name="j{i}" type="revolute"><parent link="{parent}"/><child link="l{i}"/>'
+                     f'<origin xyz="0 0 {0 if i == 0 else length}"/><axis xyz="{axis}"/>'
+                     '<limit lower="-3" upper="3" effort="100" velocity="2"/></joint>')
+    return "\n".join([*parts, "</robot>"])
+
+
+def serial_chain(n: int) -> FlexibleJointArm:
+    """The chain of :func:`serial_chain_urdf` with flexible joints: Ks = 1000 N m/rad, Jm = 1e-3 kg m²,
+    D = 0.01 and Dm = 0.1 N m s/rad on every joint (the loader's end-effector notice is silenced: the tip is
+    the last link)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        arm = load(serial_chain_urdf(n))
+    return FlexibleJointArm(arm, stiffness=1000.0, rotor_inertia=1e-3, link_damping=0.01, motor_damping=0.1)
+
+
 @scenario("demo.panda_pd_gravity", "panda with flexible joints (60 rad/s), PD + gravity compensation, 1 kHz")
 def panda_pd_gravity() -> Scenario:
     plant, q0 = flexible_panda()
