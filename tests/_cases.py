@@ -1,4 +1,4 @@
-"""Arms, moves and initial states shared by the chapter 3 and 4 Lyapunov checks; a law that blows up."""
+"""Shared test cases: arms, moves and initial states of the chapter 3 and 4 Lyapunov checks; test laws."""
 
 from __future__ import annotations
 
@@ -6,6 +6,7 @@ import numpy as np
 
 from flexarm.control import PDGravity
 from flexarm.flexjoint import thesis
+from flexarm.protocols import Law
 from flexarm.scenarios.baselines import flexible_panda
 from flexarm.trajectories import SpeedPattern, rest_to_rest
 
@@ -45,3 +46,15 @@ class BlowsAt:
         u = self.law(t, y, r)
         self.k += 1
         return u * np.nan if self.k > self.at else u
+
+
+class ZeroTorque(Law):
+    """A law that applies no torque (measures q2 only): the plant's own motion, for simulator tests."""
+
+    measures = frozenset({"q2"})
+
+    def __init__(self, n):
+        self.n = n
+
+    def __call__(self, t, y, ref):
+        return np.zeros(self.n)

@@ -11,7 +11,7 @@ import warnings
 import numpy as np
 import pytest
 
-from _cases import BlowsAt
+from _cases import BlowsAt, ZeroTorque
 from flexarm.control import Law, PDGravity
 from flexarm.errors import ConfigError, DivergenceError, NonFiniteError
 from flexarm.flexjoint import thesis
@@ -19,16 +19,6 @@ from flexarm.scenarios.baselines import flexible_panda, serial_chain
 from flexarm.sim import ClosedLoop, Sensors, TorqueDisturbance, simulate, sizing
 from flexarm.sim.loop import fastest_mode, mode_points
 from flexarm.trajectories import rest_to_rest
-
-
-class Zero(Law):
-    measures = frozenset({"q2"})
-
-    def __init__(self, n):
-        self.n = n
-
-    def __call__(self, t, y, ref):
-        return np.zeros(self.n)
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +61,7 @@ def test_a_200_link_chain_sets_up_in_seconds():
     ref = rest_to_rest(plant.arm.neutral(), plant.arm.neutral() + 0.1, 1.0)
     T = 0.002
     start = time.perf_counter()
-    loop = ClosedLoop(plant, Zero(plant.n), ref, sample_time=T, sensors=Sensors())
+    loop = ClosedLoop(plant, ZeroTorque(plant.n), ref, sample_time=T, sensors=Sensors())
     setup = time.perf_counter() - start
     print(f"200-link chain: ClosedLoop set-up {setup:.2f} s, |λ|max = {loop.fastest:.6g} 1/s, "
           f"{loop.substeps} substeps")
@@ -80,7 +70,7 @@ def test_a_200_link_chain_sets_up_in_seconds():
     assert (T / m) * loop.fastest <= sizing.RK4_STEP_FACTOR < (T / (m - 1)) * loop.fastest
     # the fastest mode is a distal joint's locked-link mode: above the rotor's own √(Ks/Jm) = 1000 rad/s
     assert 1000.0 < loop.fastest < 2000.0
-    res = simulate(plant, Zero(plant.n), ref, duration=0.01, sample_time=T)
+    res = simulate(plant, ZeroTorque(plant.n), ref, duration=0.01, sample_time=T)
     assert res.status == "ok" and np.all(np.isfinite(res.x)) and res.meta["substeps"] == m
 
 
@@ -122,7 +112,7 @@ def test_the_error_names_the_joint_that_carries_the_fastest_mode():
     plant = _scara_with([1.8, 1e-9])
     ref = rest_to_rest(plant.arm.neutral(), plant.arm.neutral() + 0.3, 1.0)
     with pytest.raises(ConfigError, match=r"carried by joint 'joint2': Ks = 1.73e\+04 N m/rad, Jm = 1e-09"):
-        ClosedLoop(plant, Zero(2), ref, sample_time=0.002, sensors=Sensors())
+        ClosedLoop(plant, ZeroTorque(2), ref, sample_time=0.002, sensors=Sensors())
 
 
 def test_a_stiff_plant_warns_and_max_substeps_moves_the_cap():
@@ -223,7 +213,7 @@ def test_a_law_returning_complex_torques_is_refused():
 def test_times_must_be_real_positive_numbers_and_fit_the_run():
     plant = thesis.scara2()
     ref = rest_to_rest(plant.arm.neutral(), plant.arm.neutral() + 0.3, 1.0)
-    law = Zero(2)
+    law = ZeroTorque(2)
     for kwargs, msg in (({"sample_time": True}, "sample_time must be a finite number > 0"),
                         ({"duration": True}, "duration must be a finite number > 0"),
                         ({"sample_time": np.bool_(True)}, "sample_time must be a finite number > 0"),
@@ -314,6 +304,6 @@ def test_the_checked_python_path_still_reports_divergence():
     ref = rest_to_rest(0.0, 0.0, 1.0)
     x0 = p.state(np.zeros(1), None, np.array([1e300]))
     with pytest.raises(DivergenceError, match=r"the plant state became non-finite") as err:
-        simulate(p, Zero(1), ref, sample_time=0.02, substeps=1, x0=x0, disturbances=[TorqueDisturbance(0.0)],
+        simulate(p, ZeroTorque(1), ref, sample_time=0.02, substeps=1, x0=x0, disturbances=[TorqueDisturbance(0.0)],
                  runaway=np.inf)
     assert 1 <= len(err.value.result.t) < 50 and np.all(np.isfinite(err.value.result.x))

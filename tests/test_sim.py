@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
+from _cases import ZeroTorque
 from flexarm.control import Law, MotorPD, PDGravity
 from flexarm.errors import ConfigError, DivergenceError
 from flexarm.flexjoint import thesis
@@ -22,16 +23,6 @@ from flexarm.sim.loop import RK4_STEP_FACTOR
 from flexarm.trajectories import rest_to_rest
 
 T_THESIS = 0.002
-
-
-class ZeroTorque(Law):
-    measures = frozenset({"q2"})
-
-    def __init__(self, n):
-        self.n = n
-
-    def __call__(self, t, y, ref):
-        return np.zeros(self.n)
 
 
 @contextlib.contextmanager

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import flexarm as fa
-from flexarm.control import Law
+from _cases import ZeroTorque
 from flexarm.flexjoint import thesis, with_drives
 from flexarm.scenarios.baselines import flexible_panda, serial_chain
 from flexarm.sim import ClosedLoop, Sensors, sizing
@@ -25,16 +25,6 @@ def exact_all(stack) -> np.ndarray:
     multi-threaded OpenBLAS on a shared machine stalls on these small problems)."""
     with sizing.one_blas_thread():
         return sizing.exact_magnitudes(*stack)
-
-
-class Zero(Law):
-    measures = frozenset({"q2"})
-
-    def __init__(self, n):
-        self.n = n
-
-    def __call__(self, t, y, ref):
-        return np.zeros(self.n)
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +55,7 @@ def test_the_substep_counts_are_those_of_all_eigenvalues(arms):
             old = max(1, int(np.ceil(T * exact / sizing.RK4_STEP_FACTOR)))
             lam, computed = sizing.sizing_magnitude(*stack, T)
             assert lam == exact, (name, T, lam, exact)
-            loop = ClosedLoop(plant, Zero(plant.n), ref, sample_time=T, sensors=Sensors())
+            loop = ClosedLoop(plant, ZeroTorque(plant.n), ref, sample_time=T, sensors=Sensors())
             assert loop.substeps == old, (name, T)
             assert loop.fastest == exact
             if T == 0.001:
@@ -87,7 +77,7 @@ def test_a_bound_near_the_next_count_computes_the_points_it_cannot_settle(arms):
         lam, computed = sizing.sizing_magnitude(*stack, T)
         assert lam == exact and computed == computed_expected
         assert computed == max(1, int(np.sum(sizing.substeps_for(T, bounds) > 3)))
-        assert ClosedLoop(plant, Zero(plant.n), ref, sample_time=T, sensors=Sensors()).substeps == 3
+        assert ClosedLoop(plant, ZeroTorque(plant.n), ref, sample_time=T, sensors=Sensors()).substeps == 3
 
 
 def _random_plants():
