@@ -82,7 +82,7 @@ class LinkMotorLaw(Law):
         self.t_prev: float | None = None
 
     def _kernel(self):
-        """The compiled analytic step (:mod:`flexarm.control._native_laws`) or None for the Python path (the
+        """The compiled analytic step (``flexarm.control._native_laws``) or None for the Python path (the
         digital mode, ``native=False``, ``FLEXARM_NATIVE=0``, no library, continuous joints); decided once per
         law object after each ``reset`` (copies share it, pickles leave it behind)."""
         k = self.__dict__.get("_compiled", _UNDECIDED)

@@ -157,7 +157,7 @@ class AdaptiveController(LinkMotorLaw):
     ks_floor : float
         K̂s is projected onto [ks_floor K̂s(0), ∞), 0 < ks_floor < 1.
     native : bool
-        Run the analytic mode's step compiled (:mod:`flexarm.control._native_laws`, bitwise the same
+        Run the analytic mode's step compiled (``flexarm.control._native_laws``, bitwise the same
         results) when the kernel is available; False forces the Python path (the reference), as does
         ``FLEXARM_NATIVE=0``.
 

@@ -289,7 +289,7 @@ class RigidHinf(Law):
         Where M0, C0, G0 are evaluated: (6.3.12) uses (q1d, q̇1d) (default); "measured" uses (q1, q̇1),
         the (6.2.12) structure (then the damping term is D q̇1).
     native : bool
-        Run the law's step compiled (:mod:`flexarm.control._native_laws`, bitwise the same results) when the
+        Run the law's step compiled (``flexarm.control._native_laws``, bitwise the same results) when the
         kernel is available; False forces the Python path (the reference), as does ``FLEXARM_NATIVE=0``.
     """
 
@@ -348,7 +348,7 @@ class RigidHinf(Law):
         return attach(cls(model, design, evaluate_at="measured"), d)
 
     def _kernel(self):
-        """The compiled step (:mod:`flexarm.control._native_laws`), or None for the Python path (``native=False``,
+        """The compiled step (``flexarm.control._native_laws``), or None for the Python path (``native=False``,
         ``FLEXARM_NATIVE=0``, no library, continuous joints); decided at the first call."""
         k = self.__dict__.get("_compiled", _UNDECIDED)
         if k is _UNDECIDED:
@@ -459,7 +459,7 @@ class FlexibleHinf(Law):
         (the motor-side gravity compensation of elastic-joint PD control; at rest q1 → q1d to first order
         in ∂G/∂q / Ks). :meth:`default` uses "estimate".
     native : bool
-        Run the law's step compiled (:mod:`flexarm.control._native_laws`, bitwise the same results) when the
+        Run the law's step compiled (``flexarm.control._native_laws``, bitwise the same results) when the
         kernel is available; False forces the Python path (the reference), as does ``FLEXARM_NATIVE=0``.
     """
 
@@ -588,7 +588,7 @@ class FlexibleHinf(Law):
         return amp * sw
 
     def _kernel(self):
-        """The compiled step (:mod:`flexarm.control._native_laws`), or None for the Python path (``native=False``,
+        """The compiled step (``flexarm.control._native_laws``), or None for the Python path (``native=False``,
         ``FLEXARM_NATIVE=0``, no library, continuous joints); decided at the first call."""
         k = self.__dict__.get("_compiled", _UNDECIDED)
         if k is _UNDECIDED:

@@ -128,7 +128,7 @@ class RobustController(LinkMotorLaw):
     truth : FlexibleJointArm, optional
         The plant, **only** for the logged Lyapunov function (4.3.5); default ``model``.
     native : bool
-        Run the analytic mode's step compiled (:mod:`flexarm.control._native_laws`, bitwise the same
+        Run the analytic mode's step compiled (``flexarm.control._native_laws``, bitwise the same
         results) when the kernel is available; False forces the Python path (the reference), as does
         ``FLEXARM_NATIVE=0``.
 

@@ -46,7 +46,7 @@ Digital implementation (the thesis does not say; this is the choice made here):
   differentiable, which :func:`flexarm.analysis.sampled_stability` needs. Default τ_b = T/4 with
   4 substeps (h/τ_b = 1, well inside RK4's stability region together with Γ1).
 * Compiled kernel (``native``, default: when :func:`flexarm.native.enabled`): ``update`` runs in C++
-  (:mod:`flexarm.observers._native`, ``_sliding.cpp``) with the same arithmetic in the same order,
+  (``flexarm.observers._native``, ``_sliding.cpp``) with the same arithmetic in the same order,
   bitwise identical to this module's Python path, which stays the reference. No matrix-vector product
   is formed (a BLAS product sums in an order, with FMA, that the C++ cannot reproduce): see the next item.
 * Generic over any URDF: every M⁻¹(·) is one ABA call (:meth:`flexarm.dynamics.ParameterizedDynamics.forward`)
@@ -145,7 +145,7 @@ class LinkModel:
     # (RigidArm.parameterized: Pinocchio on a private model copy, fresh arrays)
     @property
     def dynamics(self):
-        """The :class:`~flexarm.dynamics.ParameterizedDynamics` with the realised π of :attr:`P` (written
+        """The :class:`~flexarm.dynamics.ParameterizedDynamics` with the realised π of ``P`` (written
         into its model on first use after :meth:`set`: a law whose compiled kernel does the dynamics never
         pays for it)."""
         if self._pending:
@@ -219,7 +219,7 @@ class SlidingObserver(StateObserver):
         must cancel, so the filter's lag acts on the (slow, physical) spring torque only; a filter on q̈2c
         alone (the sensors' ``filters={"a2": ...}``) lags q̈2c behind the held u and destabilises the loop.
     native : bool
-        Run ``update`` in the compiled kernel (:mod:`flexarm.observers._native`; bitwise identical to the
+        Run ``update`` in the compiled kernel (``flexarm.observers._native``; bitwise identical to the
         Python path). True (default): when :func:`flexarm.native.enabled` (``FLEXARM_NATIVE`` not 0) and
         the kernel builds (else one warning and the Python path); False: always the Python path. Decided at
         the first ``update`` after each ``reset`` (the attribute ``native`` may be changed in between).

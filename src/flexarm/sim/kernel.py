@@ -326,7 +326,7 @@ class Kernel:
 
     # --- a whole run
     def run_compiled(self, k0: int, k1: int) -> tuple[int, int]:
-        """Samples k0 <= k < k1 with the compiled law in the compiled loop (:meth:`NativePlant.run`):
+        """Samples k0 <= k < k1 with the compiled law in the compiled loop (``NativePlant.run`` of the compiled plant):
         (-1, k1), or (code, k) of the first failing sample."""
         return self.loop.native.run(k0, k1)
 
