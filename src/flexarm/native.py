@@ -17,6 +17,18 @@ and returns None: the caller keeps its Python path. ``FLEXARM_NATIVE=0`` disable
 
 No FMA contraction and no ``-march``: a kernel rounds like numpy does for the same operations in the
 same order (the plant step is bit-identical to the Python path; see each kernel's tests).
+
+What a build costs, and why the kernels are written as they are (g++ 12, 2 cores): most of a kernel's
+compile time is Pinocchio's templates, not its own code. So a kernel (1) receives its Pinocchio model as
+flat arrays (:func:`model_arrays`) and rebuilds it with the shared header ``_pinocchio_model.hpp``
+instead of ``loadFromString(saveToString())``: boost serialization alone cost ~35 s per kernel; (2) calls
+the algorithms with ``Eigen::Ref<const VectorXd>`` arguments where Pinocchio's public template would
+otherwise be instantiated for ``VectorXd`` (``aba``, ``crba``): that is the instantiation
+``libpinocchio_default`` ships, declared ``extern`` under ``PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION``; (3)
+gets the joint torque regressor from the library through the header's declaration (the template is
+``inline``, which an ``extern template`` does not keep the compiler from instantiating). The plant step went
+from ~185 s to ~30 s, the law kernels from ~290 s to ~35 s. The headers a source includes with quotes are
+part of its cache key (:func:`local_includes`): editing the shared header rebuilds its kernels.
 """
 
 from __future__ import annotations
@@ -26,6 +38,7 @@ import fcntl
 import hashlib
 import os
 import platform
+import re
 import shutil
 import subprocess
 import sys
@@ -34,6 +47,8 @@ import time
 import warnings
 from collections.abc import Callable
 from pathlib import Path
+
+import numpy as np
 
 DEFINES = ["-DBOOST_MPL_LIMIT_LIST_SIZE=30", "-DBOOST_MPL_LIMIT_VECTOR_SIZE=30",
            "-DBOOST_MPL_CFG_NO_PREPROCESSED_HEADERS", "-DBOOST_FUSION_INVOKE_MAX_ARITY=12",
@@ -96,14 +111,93 @@ def cache_dir() -> Path:
 
 
 def key(source: Path, abi: int, where: Path | None = None) -> str:
-    """The cache key of ``source`` (16 hex digits): its text, the flags, pin's version and prefix, the
+    """The cache key of ``source`` (16 hex digits): its text and the text of the package headers it
+    includes (``#include "..."``, see :func:`local_includes`), the flags, pin's version and prefix, the
     platform and the kernel's ABI version."""
     import pinocchio as pin
     where = prefix() if where is None else where
     h = hashlib.sha256(Path(source).read_bytes())
+    for header in local_includes(source):  # editing a shared header rebuilds every kernel that includes it
+        h.update(f"|{header.name}|".encode())
+        h.update(header.read_bytes())
     h.update(" ".join(FLAGS + OPENMP + DEFINES).encode())
     h.update(f"{pin.__version__}|{where}|{platform.machine()}|{sys.platform}|{abi}".encode())
     return h.hexdigest()[:16]
+
+
+_QUOTED_INCLUDE = re.compile(r'^\s*#\s*include\s*"([^"]+)"', re.MULTILINE)
+
+
+def local_includes(source: Path) -> list[Path]:
+    """The files ``source`` includes with quotes (``#include "../_pinocchio_model.hpp"``), resolved against
+    the including file's folder as the compiler does, and theirs in turn, in first-seen order. A quoted
+    include that does not exist is an error (the compiler would fail on it later, after the cache key)."""
+    seen: list[Path] = []
+    todo = [Path(source)]
+    while todo:
+        current = todo.pop(0)
+        for name in _QUOTED_INCLUDE.findall(current.read_text()):
+            header = (current.parent / name).resolve()
+            if not header.is_file():
+                raise RuntimeError(f"{current.name} includes \"{name}\", which is not at {header}")
+            if header not in seen:
+                seen.append(header)
+                todo.append(header)
+    return seen
+
+
+#: the joint types :func:`model_arrays` carries (Pinocchio's ``shortname()``) and their codes in
+#: ``_pinocchio_model.hpp`` (``flexarm::JointKind``): every 1-DOF revolute or prismatic joint
+JOINT_KINDS = {"JointModelRX": 1, "JointModelRY": 2, "JointModelRZ": 3, "JointModelPX": 4, "JointModelPY": 5,
+               "JointModelPZ": 6, "JointModelRevoluteUnaligned": 7, "JointModelPrismaticUnaligned": 8}
+#: the version of the arrays' layout (``FLEXARM_MODEL_LAYOUT`` in ``_pinocchio_model.hpp``)
+MODEL_LAYOUT = 1
+
+
+def model_arrays(model) -> tuple[np.ndarray, np.ndarray]:
+    """A Pinocchio model as the flat arrays the compiled kernels rebuild it from (``flexarm::build_model``
+    in ``_pinocchio_model.hpp``, which documents the layout): the tree, each joint's type and axis, the
+    joint placements, body inertias, armature, gravity and frames, copied value by value, so that the
+    rebuilt model's rnea/aba/crba/regressor results are bitwise those of ``model``.
+
+    Parameters
+    ----------
+    model : pinocchio.Model
+        The model (not modified).
+
+    Returns
+    -------
+    ints : ndarray of int64
+    reals : ndarray of float64
+
+    Raises
+    ------
+    ConfigError
+        A joint type the kernels do not rebuild (named with the joint): only the 1-DOF revolute and
+        prismatic joints of :data:`JOINT_KINDS` are covered (a continuous, spherical, free-flyer, helical,
+        mimic or composite joint is not).
+    """
+    from flexarm.errors import ConfigError
+
+    ints = [MODEL_LAYOUT, model.njoints, model.nframes, model.nv]
+    reals = [*model.gravity.linear, *model.gravity.angular, *np.asarray(model.armature, dtype=float)]
+    for j in range(1, model.njoints):
+        joint = model.joints[j]
+        kind = joint.shortname()
+        if kind not in JOINT_KINDS:
+            raise ConfigError(f"joint {model.names[j]!r} (index {j}) is a {kind}: the compiled kernels rebuild "
+                              f"only 1-DOF revolute and prismatic joints ({', '.join(JOINT_KINDS)})")
+        axis = joint.extract().axis if kind.endswith("Unaligned") else np.zeros(3)
+        ints += [model.parents[j], JOINT_KINDS[kind]]
+        placement, inertia = model.jointPlacements[j], model.inertias[j]
+        rot = inertia.inertia  # the symmetric 3x3 of the body: its lower triangle, in Symmetric3's order
+        reals += [*axis, *placement.rotation.ravel(), *placement.translation, inertia.mass, *inertia.lever,
+                  rot[0, 0], rot[1, 0], rot[1, 1], rot[2, 0], rot[2, 1], rot[2, 2]]
+    for f in range(1, model.nframes):
+        frame = model.frames[f]
+        ints += [frame.parentJoint, frame.parentFrame, int(frame.type)]
+        reals += [*frame.placement.rotation.ravel(), *frame.placement.translation]
+    return np.array(ints, dtype=np.int64), np.array(reals, dtype=np.float64)
 
 
 def command(source: Path, out: Path, openmp: bool = True, where: Path | None = None) -> list[str]:
