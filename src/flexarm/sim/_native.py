@@ -13,6 +13,10 @@ Substep counts cross the ABI as 64-bit integers and the step refuses (code ``REF
 stepped) a count < 1 or > ``MAX_SUBSTEPS_PER_CALL`` and a non-finite or non-positive step: a count
 that once wrapped around a 32-bit int made the step silently do nothing.
 
+The twin's Pinocchio model is rebuilt in C++ from :func:`flexarm.native.model_arrays` (no boost
+serialization: see :mod:`flexarm.native` for what that saves at build time); a joint type the arrays do
+not carry is refused by name, with one warning and the Python path.
+
 ``fj_advance_batch`` steps several bound runs at once for :func:`flexarm.sim.simulate_batch`, over
 OpenMP threads when the compiler has OpenMP (else on one; ``OMP_WAIT_POLICY`` defaults to PASSIVE).
 """
@@ -31,7 +35,7 @@ from flexarm import native
 from flexarm.errors import ConfigError
 from flexarm.native import enabled  # re-exported: FLEXARM_NATIVE=0 disables the step
 
-ABI_VERSION = 5
+ABI_VERSION = 6  # 6: the model crosses as flexarm.native.model_arrays, not serialised
 WHAT = "plant step"
 SOURCE = native.register(Path(__file__).with_name("_plant.cpp"), abi=ABI_VERSION, what=WHAT)
 
@@ -48,7 +52,7 @@ def _declare(lib) -> None:
     vp, i, d, sz, i64 = ctypes.c_void_p, ctypes.c_int, ctypes.c_double, ctypes.c_size_t, ctypes.c_int64
     lib.fj_abi_version.restype = i
     lib.fj_create.restype = vp
-    lib.fj_create.argtypes = [ctypes.c_char_p, sz, i, vp, vp, vp, vp]
+    lib.fj_create.argtypes = [vp, sz, vp, sz, i, vp, vp, vp, vp]  # the model as native.model_arrays (ABI 6)
     lib.fj_clone.argtypes = [vp]
     lib.fj_clone.restype = vp
     lib.fj_destroy.argtypes = [vp]
@@ -100,15 +104,16 @@ class NativePlant:
 
     def __init__(self, plant, lib, like: NativePlant | None = None):
         self.lib, self.n = lib, plant.n
-        if like is not None:  # a copy of a twin of the same plant: no deserialisation (~10x cheaper)
+        if like is not None:  # a copy of a twin of the same plant: the model is copied, not rebuilt
             handle = lib.fj_clone(like.handle)
         else:
             arrays = [np.ascontiguousarray(a, dtype=float) for a in
                       (plant.stiffness, plant.link_damping, plant.motor_damping, plant.rotor_inertia)]
-            blob = plant.arm.model.saveToString().encode()
-            handle = lib.fj_create(blob, len(blob), self.n, *(a.ctypes.data for a in arrays))
+            ints, reals = native.model_arrays(plant.arm.model)  # ConfigError for a joint type it does not carry
+            handle = lib.fj_create(ints.ctypes.data, ints.size, reals.ctypes.data, reals.size, self.n,
+                                   *(a.ctypes.data for a in arrays))
         if not handle:
-            raise RuntimeError("the native plant could not load the Pinocchio model")
+            raise RuntimeError("the native plant could not rebuild the Pinocchio model from its arrays")
         self.handle = handle
         self._law = None
         self._rk4 = lib.fj_rk4
@@ -212,8 +217,8 @@ def _substeps(m, h) -> tuple[int, float]:
     return int(m), h
 
 
-#: idle compiled twins per plant, reused by the next run on the same plant (loading the serialised
-#: Pinocchio model costs ~0.2 ms for scara2, ~0.5 ms for panda): {plant: (fingerprint, [NativePlant])}
+#: idle compiled twins per plant, reused by the next run on the same plant (a twin rebuilds the Pinocchio
+#: model and allocates its Data): {plant: (fingerprint, [NativePlant])}
 _idle: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 

@@ -16,10 +16,15 @@
 #include <pinocchio/algorithm/kinematics.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
 #include <pinocchio/algorithm/rnea-derivatives.hpp>
-#include <pinocchio/serialization.hpp>
+
+#include "../_pinocchio_model.hpp"
 
 namespace {
 using Vec = Eigen::VectorXd;
+// Pinocchio's algorithms take their vectors as Eigen::Ref<const VectorXd>: that is the instantiation
+// libpinocchio_default ships (declared extern with PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION), so this file
+// links to it instead of compiling its own (aba called with a VectorXd would instantiate aba<VectorXd>).
+using CRef = Eigen::Ref<const Vec>;
 
 struct Plant {
   pinocchio::Model model;
@@ -79,7 +84,7 @@ struct Plant {
       spring[i] = Ks[i] * (x[2 * n + i] - x[i]);      // Ks (q2 - q1)
       tau[i] = spring[i] - D[i] * x[n + i];           // spring - D v1
     }
-    pinocchio::aba(model, data, q, v, tau);
+    pinocchio::aba(model, data, CRef(q), CRef(v), CRef(tau));
     for (int i = 0; i < n; ++i) {
       dx[i] = x[n + i];
       dx[n + i] = data.ddq[i];
@@ -121,16 +126,21 @@ bool valid_steps(double h, std::int64_t m) { return m >= 1 && m <= FJ_MAX_SUBSTE
 
 extern "C" {
 
-int fj_abi_version() { return 5; }
+int fj_abi_version() { return 6; }
 
 std::int64_t fj_max_substeps() { return FJ_MAX_SUBSTEPS; }
 
-void* fj_create(const char* model_str, std::size_t len, int n, const double* Ks, const double* D,
-                const double* Dm, const double* Jm) {
+// A plant of the model described by (ints, reals) (flexarm.native.model_arrays, see _pinocchio_model.hpp)
+// and the joint parameters (n each). nullptr when the arrays do not describe an n-joint model.
+void* fj_create(const std::int64_t* ints, std::size_t n_ints, const double* reals, std::size_t n_reals, int n,
+                const double* Ks, const double* D, const double* Dm, const double* Jm) {
   try {
     Plant* p = new Plant();
-    p->model.loadFromString(std::string(model_str, len));
-    if (p->model.nq != n || p->model.nv != n) { delete p; return nullptr; }
+    if (!flexarm::build_model(ints, n_ints, reals, n_reals, p->model).empty() || p->model.nq != n ||
+        p->model.nv != n) {
+      delete p;
+      return nullptr;
+    }
     p->data = pinocchio::Data(p->model);
     p->n = n;
     p->Ks = Eigen::Map<const Vec>(Ks, n);
@@ -146,7 +156,7 @@ void* fj_create(const char* model_str, std::size_t len, int n, const double* Ks,
   }
 }
 
-// A twin of the plant h: a copy of its Model (no deserialisation) with fresh Data and work vectors, the
+// A twin of the plant h: a copy of its Model (not rebuilt) with fresh Data and work vectors, the
 // same joint parameters, nothing bound. nullptr on failure.
 void* fj_clone(void* h) {
   try {
