@@ -7,6 +7,7 @@
 // (tested in tests/test_native_laws.py). Plain C ABI (loaded with ctypes): no Python headers.
 #include <cmath>
 #include <cstddef>
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -14,13 +15,16 @@
 #include <pinocchio/algorithm/aba.hpp>
 #include <pinocchio/algorithm/crba.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
-#include <pinocchio/algorithm/compute-all-terms.hpp>
-#include <pinocchio/algorithm/regressor.hpp>
-#include <pinocchio/serialization.hpp>
+
+#include "../_pinocchio_model.hpp"
 
 namespace {
 using Vec = Eigen::VectorXd;
 using Mat = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+// Pinocchio's algorithms take their vectors as Eigen::Ref<const VectorXd>: that is the instantiation
+// libpinocchio_default ships (declared extern with PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION), so this file
+// links to it instead of compiling its own (aba or crba called with a VectorXd would instantiate them).
+using CRef = Eigen::Ref<const Vec>;
 
 struct Laws {
   pinocchio::Model model, jet, model0;  // model0: the law's model with gravity off
@@ -34,9 +38,9 @@ struct Laws {
   // Y(q, (v + vr)/2, a) - Y0(q, (v - vr)/2, 0) (Y0: gravity off), then the base columns.
   void link_regressor(const double* q, const double* v, const double* a, const double* vr, double* out) {
     for (int i = 0; i < n; ++i) { vq[i] = q[i]; va[i] = a[i]; vv[i] = (v[i] + vr[i]) * 0.5; }
-    Ya = pinocchio::computeJointTorqueRegressor(model, data, vq, vv, va);
+    Ya = flexarm::joint_torque_regressor(model, data, vq, vv, va);
     for (int i = 0; i < n; ++i) vv[i] = (v[i] - vr[i]) * 0.5;
-    Ym = pinocchio::computeJointTorqueRegressor(model0, data0, vq, vv, zero);
+    Ym = flexarm::joint_torque_regressor(model0, data0, vq, vv, zero);
     for (int i = 0; i < n; ++i) {
       double* row = out + static_cast<std::ptrdiff_t>(i) * r1;
       for (int k = 0; k < r; ++k) {
@@ -50,7 +54,7 @@ struct Laws {
   // link_jet's acc: ABA(a, b, Ks (c - a) - D b) of the jet model
   void acc(const double* a, const double* b, const double* c, const double* Ks, const double* D, double* out) {
     for (int i = 0; i < n; ++i) { vq[i] = a[i]; vv[i] = b[i]; vt[i] = Ks[i] * (c[i] - a[i]) - D[i] * b[i]; }
-    pinocchio::aba(jet, jdata, vq, vv, vt);
+    pinocchio::aba(jet, jdata, CRef(vq), CRef(vv), CRef(vt));
     for (int i = 0; i < n; ++i) out[i] = jdata.ddq[i];
   }
 
@@ -131,7 +135,7 @@ double vdot(int n, const double* a, const double* b) {
 double quad_mass(Laws& L, const double* q1, const double* s1) {
   const int n = L.n;
   for (int i = 0; i < n; ++i) L.vq[i] = q1[i];
-  pinocchio::crba(L.model, L.data, L.vq);
+  pinocchio::crba(L.model, L.data, CRef(L.vq));
   L.data.M.triangularView<Eigen::StrictlyLower>() = L.data.M.transpose().triangularView<Eigen::StrictlyLower>();
   const Mat M = L.data.M;
   std::vector<double> t(n);
@@ -157,15 +161,22 @@ void lyapunov_parts(Laws& L, const double* q1, const double* q2, const double* q
 
 extern "C" {
 
-int fl_abi_version() { return 4; }
+int fl_abi_version() { return 5; }
 
-void* fl_create(const char* model_str, std::size_t len, const char* jet_str, std::size_t jet_len, int n,
-                const long* cols, int r) {
+// The kernels of the law's model and its jet model, each described by (ints, reals)
+// (flexarm.native.model_arrays, see _pinocchio_model.hpp), with the regressor's r base columns cols.
+// nullptr when the arrays do not describe two n-joint models or a column is out of range.
+void* fl_create(const std::int64_t* ints, std::size_t n_ints, const double* reals, std::size_t n_reals,
+                const std::int64_t* jet_ints, std::size_t jet_n_ints, const double* jet_reals,
+                std::size_t jet_n_reals, int n, const long* cols, int r) {
   try {
     Laws* L = new Laws();
-    L->model.loadFromString(std::string(model_str, len));
-    L->jet.loadFromString(std::string(jet_str, jet_len));
-    if (L->model.nq != n || L->model.nv != n || L->jet.nq != n || L->jet.nv != n) { delete L; return nullptr; }
+    if (!flexarm::build_model(ints, n_ints, reals, n_reals, L->model).empty() ||
+        !flexarm::build_model(jet_ints, jet_n_ints, jet_reals, jet_n_reals, L->jet).empty() || L->model.nq != n ||
+        L->model.nv != n || L->jet.nq != n || L->jet.nv != n) {
+      delete L;
+      return nullptr;
+    }
     L->data = pinocchio::Data(L->model);
     L->model0 = L->model;
     L->model0.gravity.setZero();
@@ -491,7 +502,7 @@ void fl_hinf(void* hd, const double* in, int feedback, int robust, int gravity, 
   }
   // M0, C0 at the reference (crba's upper triangle mirrored, as the Python binding returns it)
   for (int i = 0; i < n; ++i) { L.vq[i] = rq[i]; L.vv[i] = rdq[i]; }
-  pinocchio::crba(L.model, L.data, L.vq);
+  pinocchio::crba(L.model, L.data, CRef(L.vq));
   L.data.M.triangularView<Eigen::StrictlyLower>() = L.data.M.transpose().triangularView<Eigen::StrictlyLower>();
   Mat M0 = L.data.M;
   Mat C0 = pinocchio::computeCoriolisMatrix(L.model, L.data, L.vq, L.vv);
@@ -542,7 +553,7 @@ void fl_rigid(void* hd, const double* in, int measured, double* out) {
   const double *q = measured ? q1 : rq, *v = measured ? v1 : rdq;
   std::vector<double> e(n), de(n), a(n), b(n), x(n), y(n), c1(n), c2(n);
   for (int i = 0; i < n; ++i) { e[i] = q1[i] - rq[i]; de[i] = v1[i] - rdq[i]; L.vq[i] = q[i]; L.vv[i] = v[i]; }
-  pinocchio::crba(L.model, L.data, L.vq);
+  pinocchio::crba(L.model, L.data, CRef(L.vq));
   L.data.M.triangularView<Eigen::StrictlyLower>() = L.data.M.transpose().triangularView<Eigen::StrictlyLower>();
   Mat M = L.data.M;
   for (int i = 0; i < n; ++i)

@@ -18,7 +18,9 @@ step ((6.4.3) along the reference, W ε, the robust and gravity terms) is compil
 Built and loaded by :mod:`flexarm.native` (cached by source hash, one warning and the Python path when it
 cannot be built). ``FLEXARM_NATIVE=0`` or a law's ``native=False`` forces the Python path. The kernel
 covers arms without continuous joints (``model.nq == n``) for the law's model and its ``jet_model``; the
-logged V is formed in the kernel when the law's truth is its model (else in Python, the same sums).
+logged V is formed in the kernel when the law's truth is its model (else in Python, the same sums). The
+models cross as :func:`flexarm.native.model_arrays` (rebuilt by ``_pinocchio_model.hpp``, no boost
+serialization), and the regressor is the library's own instantiation, the one the Python path calls.
 
 The library is opened a second time as a :class:`ctypes.PyDLL` so that the calls keep the GIL: a kernel's
 Pinocchio data and buffers are shared by every law on the same arms (and by copies of a law), and only one
@@ -28,6 +30,7 @@ step runs at a time.
 from __future__ import annotations
 
 import ctypes
+import warnings
 import weakref
 from pathlib import Path
 from types import SimpleNamespace
@@ -35,11 +38,18 @@ from types import SimpleNamespace
 import numpy as np
 
 from flexarm import native
+from flexarm.errors import ConfigError
 
-ABI_VERSION = 4
+ABI_VERSION = 5  # 5: the models cross as flexarm.native.model_arrays, not serialised
 WHAT = "law kernels (chapters 3, 4, 6)"
 #: the kernel's source, registered for ``flexarm compile`` (:func:`flexarm.native.build_all`)
 SOURCE = native.register(Path(__file__).with_name("_laws.cpp"), abi=ABI_VERSION, what=WHAT)
+
+
+def build(verbose: bool = True) -> Path:
+    """Compile the law kernels (if not cached) and return the path of their shared library; raises on failure
+    (:func:`flexarm.native.build`)."""
+    return native.build(SOURCE, abi=ABI_VERSION, what=WHAT, verbose=verbose)
 
 
 def _declare(lib) -> None:
@@ -47,7 +57,7 @@ def _declare(lib) -> None:
     lib.fl_abi_version.restype = i
     lib.fl_abi_version.argtypes = []
     lib.fl_create.restype = vp
-    lib.fl_create.argtypes = [ctypes.c_char_p, sz, ctypes.c_char_p, sz, i, vp, i]
+    lib.fl_create.argtypes = [vp, sz, vp, sz, vp, sz, vp, sz, i, vp, i]  # two models as native.model_arrays
     lib.fl_destroy.restype = None
     lib.fl_destroy.argtypes = [vp]
     lib.fl_link_regressor.restype = None
@@ -106,11 +116,12 @@ class LawKernel:
         self.r1 = base.size + model.n
         self.size = 3 * model.n + self.r1
         self._cols = np.ascontiguousarray(base.columns, dtype=np.int64)
-        blob, jet_blob = model.arm.model.saveToString().encode(), jet_model.arm.model.saveToString().encode()
-        handle = lib.fl_create(blob, len(blob), jet_blob, len(jet_blob), self.n, self._cols.ctypes.data,
-                               base.size)
+        # ConfigError for a joint type the arrays do not carry (kernel() then warns and keeps the Python path)
+        self._arrays = [*native.model_arrays(model.arm.model), *native.model_arrays(jet_model.arm.model)]
+        handle = lib.fl_create(*(x for a in self._arrays for x in (a.ctypes.data, a.size)), self.n,
+                               self._cols.ctypes.data, base.size)
         if not handle:
-            raise RuntimeError("the law kernel could not load the Pinocchio models")
+            raise RuntimeError("the law kernel could not rebuild the Pinocchio models from their arrays")
         self.handle = handle
         weakref.finalize(self, lib.fl_destroy, handle)
         # per-step output buffers (the calls hold the GIL: one step at a time) and the input sizes
@@ -199,8 +210,9 @@ _KERNELS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def kernel(model, jet_model) -> LawKernel | None:
-    """The (cached) kernel of ``model`` and ``jet_model``, or None for the Python path (no library, or an arm
-    with continuous joints)."""
+    """The (cached) kernel of ``model`` and ``jet_model``, or None for the Python path (no library, an arm
+    with continuous joints, or, with one warning, a joint type :func:`flexarm.native.model_arrays` does not
+    carry)."""
     if not native.enabled() or not supports(model, jet_model):
         return None
     lib = library()
@@ -218,9 +230,17 @@ def arm_kernel(arm) -> LawKernel | None:
     return None if lib is None else _cached(model, model, lib)
 
 
-def _cached(model, jet_model, lib) -> LawKernel:
+def _cached(model, jet_model, lib) -> LawKernel | None:
+    """The kernel of the two arms, made once; None (after one warning per pair of arms, then the Python path)
+    when an arm has a joint type :func:`flexarm.native.model_arrays` does not carry."""
     inner = _KERNELS.setdefault(model.arm, weakref.WeakKeyDictionary())
     k = inner.get(jet_model.arm)
     if k is None:
-        k = inner[jet_model.arm] = LawKernel(model, jet_model, lib)
-    return k
+        try:
+            k = LawKernel(model, jet_model, lib)
+        except ConfigError as exc:
+            warnings.warn(f"flexarm: native {WHAT} unavailable for this arm, using the Python path ({exc})",
+                          RuntimeWarning, stacklevel=4)
+            k = False  # remembered: one warning per pair of arms
+        inner[jet_model.arm] = k
+    return k or None
