@@ -352,3 +352,116 @@ def test_build_all_builds_every_registered_kernel_and_reports_a_failure(monkeypa
     assert f"flexarm: good kernel: {native.cache_dir()}" in out and out.rstrip().endswith("good.so")
     assert "flexarm: bad kernel: not built (RuntimeError: compiling bad.cpp failed: error: fake)" in err
     assert "compiling the good kernel (once" in err and "compiling the bad kernel failed after" in err
+
+
+# --------------------------------------------------------------------------- the model as arrays
+def _every_joint_type_arm():
+    """A RigidArm whose chain has each 1-DOF joint type the kernels rebuild (RX, RY, RZ, PX, PY, PZ, an
+    unaligned revolute and an unaligned prismatic), random placements, inertias and armature."""
+    import pinocchio as pin
+
+    from flexarm.dynamics import RigidArm
+
+    rng = np.random.default_rng(11)
+    joints = [pin.JointModelRX(), pin.JointModelRY(), pin.JointModelRZ(), pin.JointModelPX(), pin.JointModelPY(),
+              pin.JointModelPZ(), pin.JointModelRevoluteUnaligned(0.48, -0.6, 0.64),
+              pin.JointModelPrismaticUnaligned(0.0, 0.6, 0.8)]
+    model, parent = pin.Model(), 0
+    for k, joint in enumerate(joints):
+        placement = pin.SE3(pin.rpy.rpyToMatrix(*rng.uniform(-1.0, 1.0, 3)), rng.uniform(-0.2, 0.2, 3))
+        parent = model.addJoint(parent, joint, placement, f"j{k}")
+        model.addJointFrame(parent, -1)
+        root = rng.standard_normal((3, 3))
+        inertia = pin.Inertia(rng.uniform(0.5, 2.0), rng.uniform(-0.1, 0.1, 3), root @ root.T + 0.1 * np.eye(3))
+        model.appendBodyToJoint(parent, inertia, pin.SE3.Identity())
+        model.addBodyFrame(f"l{k}", parent, pin.SE3(np.eye(3), rng.uniform(-0.1, 0.1, 3)), -1)
+    model.armature = rng.uniform(0.0, 0.01, model.nv)
+    model.lowerPositionLimit[:], model.upperPositionLimit[:] = -3.0, 3.0
+    return RigidArm(model, name="every joint type")
+
+
+def test_the_rebuilt_model_is_the_python_model_bit_for_bit_for_every_joint_type(lib):
+    """The kernels rebuild the Pinocchio model from native.model_arrays: for each joint type (the same class
+    as in the Python model: RZ and RevoluteUnaligned(0, 0, 1) round differently), the unaligned axes, the
+    armature and the frames, ABA, RK4, the frame positions and the law kernels' regressor and jet are
+    bitwise the Python path's."""
+    from flexarm.control import _native_laws
+    from flexarm.control._common import link_jet, link_regressor
+    from flexarm.flexjoint import FlexibleJointArm
+
+    arm = _every_joint_type_arm()
+    plant = FlexibleJointArm(arm, stiffness=800.0, rotor_inertia=2e-3, link_damping=0.02, motor_damping=0.1)
+    assert _native.supports(plant)
+    nat, f = _native.NativePlant(plant, lib), plant.vector_field()
+    rng = np.random.default_rng(12)
+    n = plant.n
+    for _ in range(4):
+        x, u = _random_state(plant, np.zeros(n), rng), rng.standard_normal(n)
+        np.testing.assert_array_equal(nat.field(x, u), f(0.0, x, u))
+        x_c, bad = nat.rk4(x, u, 2.5e-4, 4, bound=1e6)
+        assert bad == -1
+        np.testing.assert_array_equal(x_c, rk4(f, 0.0, x, u, 2.5e-4, 4))
+    Q = 0.4 * rng.standard_normal((5, n))
+    for fid in (arm._ee, arm.model.getFrameId("l3"), arm.model.nframes - 1):
+        want = np.array([_frame_position(arm, q, fid) for q in Q])
+        np.testing.assert_array_equal(nat.frame_positions(Q, fid), want)
+    laws = _native_laws.library()
+    if laws is None:
+        pytest.skip("native law kernels unavailable")
+    k = _native_laws.kernel(plant, plant)
+    for _ in range(4):
+        q, v, a, vr, q2, v2 = (rng.standard_normal(n) for _ in range(6))
+        np.testing.assert_array_equal(k.link_regressor(q, v, a, vr), link_regressor(plant, q, v, a, vr))
+        a1, j1 = link_jet(plant, q, v, q2, v2)
+        ka1, kj1 = k.link_jet(q, v, q2, v2, plant.stiffness, plant.link_damping)
+        np.testing.assert_array_equal(ka1, a1)
+        np.testing.assert_array_equal(kj1, j1)
+
+
+def _frame_position(arm, q, fid):
+    import pinocchio as pin
+
+    data = arm.model.createData()
+    pin.forwardKinematics(arm.model, data, q)
+    return pin.updateFramePlacement(arm.model, data, fid).translation.copy()
+
+
+def test_model_arrays_refuse_a_joint_type_they_do_not_carry():
+    """A joint the kernels cannot rebuild is refused by name and type (the callers then warn and keep the
+    Python path), never rebuilt as something else."""
+    import pinocchio as pin
+
+    for joint, short in ((pin.JointModelRUBZ(), "JointModelRUBZ"), (pin.JointModelSpherical(), "JointModelSpherical"),
+                         (pin.JointModelHZ(0.1), "JointModelHZ")):
+        model = pin.Model()
+        model.addJoint(model.addJoint(0, pin.JointModelRZ(), pin.SE3.Identity(), "shoulder"), joint,
+                       pin.SE3.Identity(), "wrist")
+        with pytest.raises(ConfigError, match=rf"joint 'wrist' \(index 2\) is a {short}: the compiled kernels"):
+            native.model_arrays(model)
+
+
+def test_the_cache_key_covers_the_headers_a_kernel_includes(tmp_path):
+    """Editing a shared header (#include "../_pinocchio_model.hpp") rebuilds the kernels that include it; a
+    quoted include that is missing is an error naming it."""
+    (tmp_path / "sub").mkdir()
+    source, header = tmp_path / "sub" / "k.cpp", tmp_path / "shared.hpp"
+    source.write_text('#include <vector>\n#include "../shared.hpp"\nint f() { return g(); }\n')
+    header.write_text('#include "inner.hpp"\ninline int g() { return h(); }\n')
+    (tmp_path / "inner.hpp").write_text("inline int h() { return 1; }\n")
+    assert native.local_includes(source) == [header.resolve(), (tmp_path / "inner.hpp").resolve()]
+    before = native.key(source, 1, tmp_path)
+    (tmp_path / "inner.hpp").write_text("inline int h() { return 2; }\n")
+    assert native.key(source, 1, tmp_path) != before
+    assert native.key(source, 1, tmp_path) == native.key(source, 1, tmp_path)
+    header.unlink()
+    with pytest.raises(RuntimeError, match=r'k.cpp includes "../shared.hpp", which is not at'):
+        native.key(source, 1, tmp_path)
+
+
+def test_every_kernel_source_finds_its_shared_header():
+    """The package's kernels that include the shared model header find it where the compiler will (the source's
+    own folder), so it ships as package data next to them."""
+    from flexarm.control import _native_laws
+
+    for source in (_native.SOURCE, _native_laws.SOURCE):
+        assert [h.name for h in native.local_includes(source)] == ["_pinocchio_model.hpp"]
