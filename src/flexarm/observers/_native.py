@@ -36,7 +36,7 @@ import numpy as np
 
 from flexarm import native
 
-ABI_VERSION = 3
+ABI_VERSION = 4
 WHAT = "sliding observer and tracking kernels"
 SOURCE = native.register(Path(__file__).with_name("_sliding.cpp"), abi=ABI_VERSION, what=WHAT)
 

@@ -21,6 +21,9 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
+#include <stdexcept>
+#include <type_traits>
 #include <string>
 #include <vector>
 
@@ -63,6 +66,153 @@ double sqsum(const double* x, int n, std::vector<double>& tmp) {
   return np_sum(tmp.data(), n);
 }
 
+// ------------------------------------------------------------------ Pinocchio's ABA and RNEA, split at q
+// The observer evaluates its right-hand side 4m times per sample at only 2m + 1 link positions (RK4's
+// stages 2 and 3 share their instant, as do stage 4 and the next step's stage 1), and θd's jet evaluates
+// RNEA twice and ABA once at the same position. pinocchio::aba / rnea redo the joint transforms and (ABA)
+// the articulated-body inertias at every call. Below, the same statements as Pinocchio's local-convention
+// ABA and its RNEA (pinocchio/src/algorithm/aba.hxx, rnea.hxx), split into what depends on q only (the joint
+// placements liMi, and on demand the articulated inertias with U, D⁻¹ of calc_aba) and what depends on the
+// velocity and the torque, and without the extras ABA computes that the ddq does not use (the link
+// accelerations a, the forces f of pass 3, the final force pass). Each value is computed by the same
+// expression on the same operands as in Pinocchio, so every result is bitwise that of pinocchio::aba /
+// rnea (tests/test_native_observer.py: the compiled observer and laws equal the Python path, which calls
+// Pinocchio's own functions). Only joints whose velocity-only update calc(data, Blank, v) is the velocity
+// part of calc(data, q, v) use it (1-DOF revolute and prismatic, aligned or not); any other joint makes the
+// Arm call pinocchio::aba / rnea as before.
+using pinocchio::JointIndex;
+using Model = pinocchio::Model;
+using Data = pinocchio::Data;
+
+// calc(data, Blank, v) where the joint type has it (the visitors are instantiated for every joint type of
+// Pinocchio's collection; the mimic joint has none (nor, through it, the composite joint), and an Arm with such a joint never takes the split path)
+template <typename JM>
+struct has_velocity_calc : std::true_type {};
+template <typename S, int O, template <typename, int> class C>
+struct has_velocity_calc<pinocchio::JointModelMimicTpl<S, O, C>> : std::false_type {};
+template <typename S, int O, template <typename, int> class C>  // (its Blank calc visits the mimic joint's)
+struct has_velocity_calc<pinocchio::JointModelCompositeTpl<S, O, C>> : std::false_type {};
+
+template <typename JointModel>
+void velocity_calc(const pinocchio::JointModelBase<JointModel>& jmodel,
+                   pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Vec& v) {
+  if constexpr (has_velocity_calc<JointModel>::value)
+    jmodel.derived().calc(jdata.derived(), pinocchio::Blank(), v);
+  else
+    throw std::logic_error("flexarm: the split ABA/RNEA reached a joint without a velocity-only update");
+}
+
+// q part of a forward pass: the joint transform and liMi (ABA's and RNEA's first statements)
+struct ConfigStep : pinocchio::fusion::JointUnaryVisitorBase<ConfigStep> {
+  typedef boost::fusion::vector<const Model&, Data&, const Vec&> ArgsType;
+  template <typename JointModel>
+  static void algo(const pinocchio::JointModelBase<JointModel>& jmodel,
+                   pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Model& model,
+                   Data& data, const Vec& q) {
+    const JointIndex i = jmodel.id();
+    jmodel.calc(jdata.derived(), q);
+    data.liMi[i] = model.jointPlacements[i] * jdata.M();
+  }
+};
+
+// q part of ABA's backward pass: calc_aba (U, D⁻¹, UD⁻¹, Ia - UD⁻¹Uᵀ) and the parent's articulated inertia
+struct ArticulateStep : pinocchio::fusion::JointUnaryVisitorBase<ArticulateStep> {
+  typedef boost::fusion::vector<const Model&, Data&> ArgsType;
+  template <typename JointModel>
+  static void algo(const pinocchio::JointModelBase<JointModel>& jmodel,
+                   pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Model& model,
+                   Data& data) {
+    const JointIndex i = jmodel.id();
+    const JointIndex parent = model.parents[i];
+    typename pinocchio::Inertia::Matrix6& Ia = data.Yaba[i];
+    jmodel.calc_aba(jdata.derived(), jmodel.jointVelocitySelector(model.armature), Ia, parent > 0);
+    if (parent > 0) data.Yaba[parent] += pinocchio::impl::internal::SE3actOn<double>::run(data.liMi[i], Ia);
+  }
+};
+
+// RneaForwardStep at the stored q: the velocity-only joint update, then Pinocchio's statements
+struct RneaVelocityStep : pinocchio::fusion::JointUnaryVisitorBase<RneaVelocityStep> {
+  typedef boost::fusion::vector<const Model&, Data&, const Vec&, const Vec&> ArgsType;
+  template <typename JointModel>
+  static void algo(const pinocchio::JointModelBase<JointModel>& jmodel,
+                   pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Model& model,
+                   Data& data, const Vec& v, const Vec& a) {
+    const JointIndex i = jmodel.id();
+    const JointIndex parent = model.parents[i];
+    velocity_calc(jmodel, jdata, v);
+    data.v[i] = jdata.v();
+    if (parent > 0) data.v[i] += data.liMi[i].actInv(data.v[parent]);
+    data.a_gf[i] = jdata.c() + (data.v[i] ^ jdata.v());
+    data.a_gf[i] += jdata.S() * jmodel.JointMappedVelocitySelector(a);
+    data.a_gf[i] += data.liMi[i].actInv(data.a_gf[parent]);
+    model.inertias[i].__mult__(data.v[i], data.h[i]);
+    model.inertias[i].__mult__(data.a_gf[i], data.f[i]);
+    data.f[i] += data.v[i].cross(data.h[i]);
+  }
+};
+
+// AbaLocalConventionForwardStep1 at the stored q (its Yaba[i] = I_i is in the articulated part)
+struct AbaVelocityStep1 : pinocchio::fusion::JointUnaryVisitorBase<AbaVelocityStep1> {
+  typedef boost::fusion::vector<const Model&, Data&, const Vec&> ArgsType;
+  template <typename JointModel>
+  static void algo(const pinocchio::JointModelBase<JointModel>& jmodel,
+                   pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Model& model,
+                   Data& data, const Vec& v) {
+    const JointIndex i = jmodel.id();
+    const JointIndex parent = model.parents[i];
+    velocity_calc(jmodel, jdata, v);
+    data.v[i] = jdata.v();
+    if (parent > 0) data.v[i] += data.liMi[i].actInv(data.v[parent]);
+    data.a_gf[i] = jdata.c() + (data.v[i] ^ jdata.v());
+    data.h[i] = model.inertias[i] * data.v[i];
+    data.f[i] = data.v[i].cross(data.h[i]);
+  }
+};
+
+// AbaLocalConventionBackwardStep with the articulated inertias and U, D⁻¹ of the stored q
+struct AbaVelocityStep2 : pinocchio::fusion::JointUnaryVisitorBase<AbaVelocityStep2> {
+  typedef boost::fusion::vector<const Model&, Data&> ArgsType;
+  template <typename JointModel>
+  static void algo(const pinocchio::JointModelBase<JointModel>& jmodel,
+                   pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Model& model,
+                   Data& data) {
+    const JointIndex i = jmodel.id();
+    const JointIndex parent = model.parents[i];
+    const typename pinocchio::Inertia::Matrix6& Ia = data.Yaba[i];
+    jmodel.jointVelocitySelector(data.u) -= jdata.S().transpose() * data.f[i];
+    if (parent > 0) {
+      pinocchio::Force& pa = data.f[i];
+      pa.toVector().noalias() += Ia * data.a_gf[i].toVector() + jdata.UDinv() * jmodel.jointVelocitySelector(data.u);
+      data.f[parent] += data.liMi[i].act(pa);
+    }
+  }
+};
+
+// AbaLocalConventionForwardStep2 down to ddq (the a and f it sets after are not used here)
+struct AbaVelocityStep3 : pinocchio::fusion::JointUnaryVisitorBase<AbaVelocityStep3> {
+  typedef boost::fusion::vector<const Model&, Data&> ArgsType;
+  template <typename JointModel>
+  static void algo(const pinocchio::JointModelBase<JointModel>& jmodel,
+                   pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Model& model,
+                   Data& data) {
+    const JointIndex i = jmodel.id();
+    const JointIndex parent = model.parents[i];
+    data.a_gf[i] += data.liMi[i].actInv(data.a_gf[parent]);
+    jmodel.jointVelocitySelector(data.ddq).noalias() =
+        jdata.Dinv() * jmodel.jointVelocitySelector(data.u) - jdata.UDinv().transpose() * data.a_gf[i].toVector();
+    data.a_gf[i] += jdata.S() * jmodel.jointVelocitySelector(data.ddq);
+  }
+};
+
+// the joint types whose calc(data, Blank, v) is exactly the velocity part of calc(data, q, v)
+bool velocity_only_calc(const std::string& name) {
+  static const char* ok[] = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
+                             "JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"};
+  for (const char* k : ok)
+    if (name == k) return true;
+  return false;
+}
+
 // A Pinocchio model of the arm with its own Data, the inertias set from a realised π.
 struct Arm {
   pinocchio::Model model;
@@ -70,14 +220,23 @@ struct Arm {
   pinocchio::Motion gravity;
   int n = 0;
   Vec zero, q, v, a, out;
+  // the split path: its own Data (the full algorithms above keep theirs), the configuration it holds
+  pinocchio::Data sdata;
+  pinocchio::Motion no_gravity = pinocchio::Motion::Zero();
+  bool split = false, configured = false, articulated = false;
+  Vec sq;
 
   bool load(const char* s, std::size_t len, int nj) {
     model.loadFromString(std::string(s, len));
     if (model.nq != nj || model.nv != nj || model.njoints != nj + 1) return false;
     data = pinocchio::Data(model);
+    sdata = pinocchio::Data(model);
     gravity = model.gravity;
     n = nj;
-    for (Vec* b : {&zero, &q, &v, &a, &out}) b->setZero(n);
+    for (Vec* b : {&zero, &q, &v, &a, &out, &sq}) b->setZero(n);
+    split = true;
+    for (JointIndex j = 1; j < (JointIndex)model.njoints; ++j)
+      if (!velocity_only_calc(model.joints[j].shortname()) || model.joints[j].nv() != 1) split = false;
     return true;
   }
 
@@ -86,11 +245,50 @@ struct Arm {
       Eigen::Map<const Eigen::Matrix<double, 10, 1>> p(pi + 10 * (j - 1));
       model.inertias[j] = pinocchio::Inertia::FromDynamicParameters(p);
     }
+    articulated = false;  // the articulated inertias depend on the inertias (liMi does not)
+  }
+
+  // the joint transforms at qq, unless sdata holds this very configuration (bit for bit)
+  void configure(const double* qq) {
+    if (configured && std::memcmp(sq.data(), qq, sizeof(double) * n) == 0) return;
+    for (int i = 0; i < n; ++i) sq[i] = qq[i];
+    for (JointIndex j = 1; j < (JointIndex)model.njoints; ++j)
+      ConfigStep::run(model.joints[j], sdata.joints[j], ConfigStep::ArgsType(model, sdata, sq));
+    configured = true;
+    articulated = false;
+  }
+
+  // ABA's q part at the configured q: Yaba[i] = I_i (its pass 1), then calc_aba and the parents' sums (pass 2)
+  void articulate() {
+    if (articulated) return;
+    for (JointIndex j = 1; j < (JointIndex)model.njoints; ++j) sdata.Yaba[j] = model.inertias[j].matrix();
+    for (JointIndex j = (JointIndex)model.njoints - 1; j > 0; --j)
+      ArticulateStep::run(model.joints[j], sdata.joints[j], ArticulateStep::ArgsType(model, sdata));
+    articulated = true;
+  }
+
+  // pinocchio::rnea at the configured q (velocity v, acceleration a in this->v, this->a), with gravity g
+  void rnea_split(const pinocchio::Motion& g) {
+    sdata.tau.setZero();
+    sdata.v[0].setZero();
+    sdata.a_gf[0] = -g;
+    for (JointIndex j = 1; j < (JointIndex)model.njoints; ++j)
+      RneaVelocityStep::run(model.joints[j], sdata.joints[j], RneaVelocityStep::ArgsType(model, sdata, v, a));
+    typedef pinocchio::impl::RneaBackwardStep<double, 0, pinocchio::JointCollectionDefaultTpl> Pass2;
+    for (JointIndex j = (JointIndex)model.njoints - 1; j > 0; --j)
+      Pass2::run(model.joints[j], sdata.joints[j], Pass2::ArgsType(model, sdata));
+    sdata.tau.array() += model.armature.array() * a.array();
   }
 
   // c(q, x) = C(q, x) x: RNEA(q, x, 0) with gravity off (LinkModel.velocity_product)
   void velocity_product(const double* qq, const double* x, double* res) {
-    for (int i = 0; i < n; ++i) { q[i] = qq[i]; v[i] = x[i]; }
+    for (int i = 0; i < n; ++i) { q[i] = qq[i]; v[i] = x[i]; a[i] = 0.0; }
+    if (split) {
+      configure(qq);
+      rnea_split(no_gravity);
+      for (int i = 0; i < n; ++i) res[i] = sdata.tau[i];
+      return;
+    }
     model.gravity.setZero();
     pinocchio::rnea(model, data, q, v, zero);
     model.gravity = gravity;
@@ -100,6 +298,12 @@ struct Arm {
   // RNEA(q, x, acc) (ParameterizedDynamics.inverse)
   void inverse(const double* qq, const double* x, const double* acc, double* res) {
     for (int i = 0; i < n; ++i) { q[i] = qq[i]; v[i] = x[i]; a[i] = acc[i]; }
+    if (split) {
+      configure(qq);
+      rnea_split(model.gravity);
+      for (int i = 0; i < n; ++i) res[i] = sdata.tau[i];
+      return;
+    }
     pinocchio::rnea(model, data, q, v, a);
     for (int i = 0; i < n; ++i) res[i] = data.tau[i];
   }
@@ -107,6 +311,22 @@ struct Arm {
   // ABA(q, x, tau) (ParameterizedDynamics.forward)
   void forward(const double* qq, const double* x, const double* tau, double* res) {
     for (int i = 0; i < n; ++i) { q[i] = qq[i]; v[i] = x[i]; a[i] = tau[i]; }
+    if (split) {
+      configure(qq);
+      articulate();
+      sdata.v[0].setZero();
+      sdata.a_gf[0] = -model.gravity;
+      sdata.f[0].setZero();
+      sdata.u = a;
+      for (JointIndex j = 1; j < (JointIndex)model.njoints; ++j)
+        AbaVelocityStep1::run(model.joints[j], sdata.joints[j], AbaVelocityStep1::ArgsType(model, sdata, v));
+      for (JointIndex j = (JointIndex)model.njoints - 1; j > 0; --j)
+        AbaVelocityStep2::run(model.joints[j], sdata.joints[j], AbaVelocityStep2::ArgsType(model, sdata));
+      for (JointIndex j = 1; j < (JointIndex)model.njoints; ++j)
+        AbaVelocityStep3::run(model.joints[j], sdata.joints[j], AbaVelocityStep3::ArgsType(model, sdata));
+      for (int i = 0; i < n; ++i) res[i] = sdata.ddq[i];
+      return;
+    }
     pinocchio::aba(model, data, q, v, a);
     for (int i = 0; i < n; ++i) res[i] = data.ddq[i];
   }
@@ -355,7 +575,7 @@ struct Links {
 
 extern "C" {
 
-int fso_abi_version() { return 3; }
+int fso_abi_version() { return 4; }
 
 // coef: (2m + 1, 6) rows (τ, τ², h00, h10, h01, h11) of the RK4 instants (the Python path's table)
 void* fso_create(const char* model_str, std::size_t len, int n, int m, double T, int literal, const double* Ks,
