@@ -1,9 +1,10 @@
 // A Pinocchio model rebuilt from flat arrays (flexarm.native.model_arrays), shared by the compiled kernels.
 //
 // Why not model.loadFromString(model.saveToString()): boost serialization's headers and templates cost
-// each kernel ~35 s of compile time. The arrays carry every field the kernels' algorithms read (tree, joint
-// types and axes, joint placements, body inertias, armature, gravity, frames), copied value by value, so
-// rnea/aba/crba/regressor/kinematics give bitwise the results of the Python model:
+// each kernel ~30 s of compile time (the plant step: 58 s with them, 27 s without). The arrays carry
+// every field the kernels' algorithms read (tree, joint types and axes, joint placements, body inertias,
+// armature, gravity, frames), copied value by value, so rnea/aba/crba/regressor/kinematics give bitwise
+// the results of the Python model:
 //  - a joint is rebuilt as the same class (JointModelRZ and JointModelRevoluteUnaligned(0, 0, 1) round
 //    differently), an unaligned axis copied as is (the Vector3 constructor does not renormalise);
 //  - a body inertia is assigned, not appended (appendBodyToJoint re-forms the lever as
