@@ -220,3 +220,77 @@ def test_kernel_theta_derivatives_match(arms, kernels, arm):
         for x, y in zip(got, (th, dth, ddth, s, e, M, Y), strict=True):
             assert np.array_equal(x, y)
         np.testing.assert_allclose(Y @ law.P_hat + law.Ks * r.q - law.K2 * s, th, rtol=1e-10, atol=1e-9)
+
+
+MIXED_URDF = """<robot name="mixed">
+  <link name="base"/>
+  <link name="a"><inertial><origin xyz="0.02 0 0.1" rpy="0.1 0 0"/><mass value="2"/>
+    <inertia ixx="0.03" iyy="0.03" izz="0.015" ixy="0.001" ixz="0" iyz="0.002"/></inertial></link>
+  <link name="b"><inertial><origin xyz="0 0.05 0.15"/><mass value="1.5"/>
+    <inertia ixx="0.015" iyy="0.012" izz="0.006" ixy="0" ixz="0.001" iyz="0"/></inertial></link>
+  <link name="c"><inertial><origin xyz="0.1 0 0"/><mass value="1"/>
+    <inertia ixx="0.004" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="d"><inertial><origin xyz="0 0 0.05"/><mass value="0.8"/>
+    <inertia ixx="0.003" iyy="0.003" izz="0.002" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="e"><inertial><origin xyz="0.03 0.02 0.04"/><mass value="0.5"/>
+    <inertia ixx="0.002" iyy="0.001" izz="0.0015" ixy="0.0001" ixz="0" iyz="0"/></inertial></link>
+  <link name="f"><inertial><origin xyz="0 0 0.02"/><mass value="0.3"/>
+    <inertia ixx="0.0005" iyy="0.0005" izz="0.0003" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="rz" type="revolute"><parent link="base"/><child link="a"/><origin xyz="0 0 0.1"/>
+    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="100" velocity="2"/></joint>
+  <joint name="ry" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0 0 0.2" rpy="0.3 0 0"/>
+    <axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="100" velocity="2"/></joint>
+  <joint name="rx" type="revolute"><parent link="b"/><child link="c"/><origin xyz="0 0.1 0.3"/>
+    <axis xyz="1 0 0"/><limit lower="-3" upper="3" effort="100" velocity="2"/></joint>
+  <joint name="tilted" type="revolute"><parent link="c"/><child link="d"/><origin xyz="0.2 0 0" rpy="0 0.2 0.1"/>
+    <axis xyz="0.6 0 0.8"/><limit lower="-3" upper="3" effort="100" velocity="2"/></joint>
+  <joint name="slide" type="prismatic"><parent link="d"/><child link="e"/><origin xyz="0 0 0.1"/>
+    <axis xyz="0 0 1"/><limit lower="-0.2" upper="0.2" effort="100" velocity="1"/></joint>
+  <joint name="slide_tilted" type="prismatic"><parent link="e"/><child link="f"/><origin xyz="0 0.05 0"/>
+    <axis xyz="0.8 0.6 0"/><limit lower="-0.2" upper="0.2" effort="100" velocity="1"/></joint>
+</robot>"""
+
+
+def test_split_dynamics_equal_pinocchio_on_every_joint_type(kernels):
+    """The kernels run Pinocchio's ABA and RNEA split at the configuration (joint transforms and articulated
+    inertias computed once per link position and shared by the evaluations there). On an arm with every
+    1-DOF joint type the split covers (RZ, RY, RX, revolute about a tilted axis, prismatic along z and along a
+    tilted axis, rotated joint origins) an evaluation of (5.4.2) equals SlidingObserver.rhs, which calls
+    Pinocchio's own rnea/aba, bit for bit: at new positions, again at the same position with other
+    velocities (the shared transforms, as RK4's stages 2 and 3 use them), and after new link parameters at
+    the same position (the articulated inertias recomputed, the transforms kept)."""
+    import warnings
+
+    from flexarm.flexjoint import FlexibleJointArm
+    from flexarm.urdf import load
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the loader's end-effector notice
+        arm = load(MIXED_URDF)
+    kinds = {arm.model.joints[j].shortname() for j in range(1, arm.model.njoints)}
+    assert kinds == {"JointModelRZ", "JointModelRY", "JointModelRX", "JointModelRevoluteUnaligned",
+                     "JointModelPZ", "JointModelPrismaticUnaligned"}
+    plant = FlexibleJointArm(arm, stiffness=800.0, rotor_inertia=1e-3, link_damping=0.02, motor_damping=0.1)
+    obs = RobustSlidingObserver(plant, Q=30.0, lambda1=0.05, gamma1=200.0, gamma2=100.0, sample_time=T,
+                                rho=(0.5, 0.2, 0.3, 0.05))
+    twin = _native.ObserverTwin(kernels, obs)
+    twin.sync(obs.links)
+    assert twin.split
+    rng = np.random.default_rng(11)
+    n = plant.n
+    for k in range(12):
+        x1 = 0.5 * rng.standard_normal(n)
+        th = plant.stiffness * (x1 + 1e-3 * rng.standard_normal(n))
+        for _ in range(2):  # twice at the same position (the shared transforms), other estimates
+            x1h, x2h = x1 + 1e-3 * rng.standard_normal(n), rng.standard_normal(n)
+            got, ref = twin.rhs(x1, th, x1h, x2h), obs.rhs(x1, th, x1h, x2h)
+            assert np.array_equal(got[0], ref[0]) and np.array_equal(got[1], ref[1]), k
+        if k % 3 == 2:  # new link parameters at the same position: the articulated inertias follow
+            obs.links.set(obs.links.P * (1.0 + 0.05 * rng.random(obs.links.size)))
+            twin.sync(obs.links)
+            got, ref = twin.rhs(x1, th, x1h, x2h), obs.rhs(x1, th, x1h, x2h)
+            assert np.array_equal(got[1], ref[1]), k
+            # (and the parameters matter: the acceleration moved)
+            obs.links.set(obs.links.nominal())
+            twin.sync(obs.links)
+            assert not np.array_equal(twin.rhs(x1, th, x1h, x2h)[1], got[1])

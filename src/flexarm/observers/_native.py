@@ -56,6 +56,8 @@ def _declare(lib) -> None:
     lib.fso_update.restype = i
     lib.fso_rhs.argtypes = [vp, vp]
     lib.fso_rhs.restype = None
+    lib.fso_split.argtypes = [vp]
+    lib.fso_split.restype = i
     lib.fsl_create.restype = vp
     lib.fsl_create.argtypes = [ctypes.c_char_p, sz, i, vp, vp, vp, vp, i, vp]
     lib.fsl_destroy.argtypes = [vp]
@@ -184,6 +186,13 @@ class ObserverTwin(_Twin):
         if self.robust:
             self.last_zeta = float(self._W[-1])
         return self._prev.copy(), self._x1h.copy(), self._x2h.copy(), self._q1c.copy(), count
+
+    @property
+    def split(self) -> bool:
+        """True when the kernel runs Pinocchio's ABA and RNEA split at the configuration (joint transforms and
+        articulated inertias shared by the evaluations at one link position; every joint 1-DOF revolute or
+        prismatic), False when it calls pinocchio::aba / rnea per evaluation: the same bits either way."""
+        return bool(self.lib.fso_split(self.handle))
 
     def rhs(self, x1, theta, x1h, x2h) -> tuple[np.ndarray, np.ndarray]:
         """(x̂̇1, x̂̇2) of (5.4.2) at one instant."""

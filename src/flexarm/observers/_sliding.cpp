@@ -629,6 +629,10 @@ void fso_rhs(void* h, double* W) {
   o->rhs(W, W + n, W + 2 * n, W + 3 * n, W + 4 * n, W + 5 * n);
 }
 
+// 1 when the observer's Arm runs ABA and RNEA split at the configuration (every joint 1-DOF revolute or
+// prismatic), 0 when it calls pinocchio::aba / rnea (for the tests: both give the same bits)
+int fso_split(void* h) { return static_cast<Obs*>(h)->arm.split ? 1 : 0; }
+
 // ------------------------------------------------------------------------------------- tracking laws
 // columns (r,): the base regressor's columns of Pinocchio's joint torque regressor
 void* fsl_create(const char* model_str, std::size_t len, int n, const double* Ks, const double* K1, const double* K2,
