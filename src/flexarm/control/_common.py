@@ -9,6 +9,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from flexarm._ordered import dot_cols as dot_cols  # re-exported: neutral, the observers use them too
+from flexarm._ordered import dot_rows as dot_rows
+from flexarm._ordered import vdot as vdot
 from flexarm.control import _native_laws
 from flexarm.errors import ConfigError
 from flexarm.protocols import Law
@@ -184,33 +187,11 @@ def shift(ref: ReferenceSample, dt: float) -> tuple[np.ndarray, np.ndarray, np.n
         (ref.ddq + c1 * ref.d3q) + c2 * ref.d4q
 
 
-_accumulate = np.add.accumulate  # cumsum's ufunc: left-to-right running sums
-
-
-def dot_rows(A: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """``A @ x`` (A (m, k), x (k,) -> (m,)) with each row summed left to right (a cumulative sum), the order
-    the compiled law kernels use, so that both round alike (BLAS's order is its own). ``np.add.accumulate``
-    along the first axis of the transposed products: the same sequential sums as ``cumsum`` along the rows,
-    with less dispatch."""
-    return _accumulate((A * x).T, axis=0)[-1]
-
-
-def dot_cols(A: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """``A.T @ x`` (A (m, k), x (m,) -> (k,)) with each column summed top to bottom (a cumulative sum), the
-    order the compiled law kernels use."""
-    return _accumulate(A * x[:, None], axis=0)[-1]
-
-
 def finite_sum(x: np.ndarray) -> bool:
     """True when the sum of ``x`` is finite (every entry finite, unless the sum overflows): the compiled steps'
     torque test. A compiled step does not check its inputs; on a non-finite torque the law redoes the sample on
     its Python path, which reports a non-finite input (NonFiniteError naming it) as before."""
     return math.isfinite(sum(x.tolist()))
-
-
-def vdot(a: np.ndarray, b: np.ndarray) -> float:
-    """``a @ b`` (both (k,)) summed left to right (a cumulative sum), the order the compiled law kernels use."""
-    return float(_accumulate(a * b)[-1])
 
 
 class BackwardDifference:

@@ -53,7 +53,10 @@ M q̈r + C(q1, q̇1) q̇r + G is two RNEA passes (:meth:`LinkModel.slotine_li
 <flexarm.observers.LinkModel.slotine_li>`). The adaptive law uses the kernel when it does not differentiate
 its estimate (P̂̇ = 0 along the path, the default structure): θd = Y_d P̂ + ... is then evaluated as
 M̂ q̈r + Ĉ q̇r + Ĝ + D̂ q̇r at the realised P̂ (the same value to round-off), and Y_d is formed once per sample,
-for (5.5.10) only.
+for (5.5.10) only. The step of (5.5.10) itself (Y_dᵀ ŝ, Bᵀ(·), the clip, P̂ = B σ̂ and the realisation of the
+next P̂'s inertias) runs in the same compiled call when the observer keeps its own parameters and no
+``min_inertia`` shortening applies (:meth:`AdaptiveObserverTracking.step_compiled`; the default construction),
+its products summed left to right on both paths (``flexarm._ordered``).
 """
 
 from __future__ import annotations
@@ -69,6 +72,8 @@ from flexarm.control._common import (
     Law,
     check_mode,
     check_sample_time,
+    dot_cols,
+    dot_rows,
     gain,
 )
 from flexarm.control.tracking_design import tracking_design
@@ -754,10 +759,12 @@ class AdaptiveObserverTracking(ObserverTracking):
         Include the Y_d P̂̇ term (the last step's rate of P̂) in the analytic θ̇d, θ̈d (default True); False
         treats P̂ as constant.
     native : bool
-        Compute θd, θ̇d, θ̈d and M̂ in the compiled kernel (module docstring; with a differentiated estimate,
-        P̂̇ ≠ 0, the Python path; the default observer gets the same setting). True (default): when
-        :func:`flexarm.native.enabled` and the kernel builds (else one warning and the Python path), decided at
-        the first sample after each ``reset``; False: the Python path.
+        Run each sample (the observer's update, θd, θ̇d, θ̈d, M̂, Y_d and, see :meth:`step_compiled`, the step
+        of (5.5.10)) in the compiled kernel (module docstring; bitwise identical to the Python path; with a
+        differentiated estimate, P̂̇ ≠ 0, the Python path; the default observer gets the same setting). True
+        (default): when :func:`flexarm.native.enabled` and the kernel builds (else one warning and the Python
+        path), decided at the first sample after each ``reset``, which also fixes the step's constants (Γ, the
+        box, the options) for the run; False: the Python path.
     """
 
     adaptive = True
@@ -872,7 +879,7 @@ class AdaptiveObserverTracking(ObserverTracking):
             if not np.allclose(B @ c0, P0, rtol=1e-9, atol=1e-12 * max(1.0, float(np.abs(P0).max()))):
                 raise ConfigError("P0 must be the scales' initial estimate (PhysicalBox.P0) when scales is given")
             self._basis, self._c0, self._c_lo, self._c_hi = B, c0, c_lo, c_hi
-            P0 = B @ c0  # P̂ is B σ̂ throughout (the same floating-point map as every later sample)
+            P0 = dot_rows(B, c0)  # P̂ is B σ̂ throughout (the same floating-point map as every later sample)
         size = self._c0.size
         a = np.asarray(adaptation, dtype=float)
         if a.ndim == 2:
@@ -921,6 +928,8 @@ class AdaptiveObserverTracking(ObserverTracking):
         self._dP = np.zeros(P0.size)
         self._c = self._c0.copy()  # the adapted coordinates: P̂ itself, or σ̂ (``scales``)
         self._dc = np.zeros(size)
+        self._step = False  # the step of (5.5.10) runs in the compiled sample (decided with the kernel)
+        self._twin_estimate = None  # (ĉ, P̂) the compiled twin holds and has realised; None: it holds the links'
 
     @property
     def rho(self):
@@ -965,7 +974,14 @@ class AdaptiveObserverTracking(ObserverTracking):
         self._dP = np.zeros_like(self.P0)
         self._c = self._c0.copy()
         self._dc = np.zeros_like(self._c0)
+        self._twin_estimate = None
         self.links.set(self.P_hat)
+
+    def __getstate__(self):
+        """Copies and pickles leave the compiled kernel and what it holds behind."""
+        state = super().__getstate__()
+        state["_step"], state["_twin_estimate"] = False, None
+        return state
 
     @property
     def scale_estimate(self):
@@ -973,16 +989,81 @@ class AdaptiveObserverTracking(ObserverTracking):
         return None if self._basis is None else self._c.copy()
 
     def _to_parameters(self, c):
-        return c if self._basis is None else self._basis @ c
+        """P̂ of the adapted coordinates: c itself, or B σ̂ with each row summed left to right (the compiled
+        step's order, ``dot_rows``)."""
+        return c if self._basis is None else dot_rows(self._basis, c)
 
     def _moving(self) -> bool:
         return self.differentiate_estimate and bool(np.any(self._dP))
 
     def _parameters(self):
         self.links.set(self.P_hat)
+        if self._twin_estimate is not None and self._twin is not None:
+            # the twin realised its own P̂ (compiled steps); this sample's θd is the link model's
+            self._twin_estimate = None
+            self._twin.push(self.links)
         if self.follow:
             self.observer.set_parameters(self.P_hat)
         return self.P_hat, (self._dP if self.differentiate_estimate else None)
+
+    def step_compiled(self) -> bool:
+        """Whether the adaptive step of (5.5.10) can run inside the compiled sample (with the kernel in use):
+        the observer keeps its own link parameters (``observer_follows_estimate=False``) and no
+        ``min_inertia`` step shortening applies (it is skipped with ``scales``). Any ``adaptation_velocity``,
+        ``adapt_on_surface``, ``prediction_gain`` and ``differentiate_estimate`` (a sample whose θd moves with
+        P̂̇ ≠ 0 runs the Python path in any case). Otherwise the compiled sample stops at Y_d and the step is
+        Python's."""
+        return not self.follow and (self._basis is not None or self.min_inertia is None)
+
+    def _kernel(self):
+        """The compiled kernel (:meth:`ObserverTracking._kernel`); on the decision after each ``reset`` it also
+        gets the constants of the adaptive step (:meth:`step_compiled`): Γ, the clip box, the basis, T, the
+        observer's φ and the options, as they are then."""
+        fresh = not self._twin_decided
+        twin = super()._kernel()
+        if fresh:
+            self._twin_estimate = None
+            self._step = twin is not None and self.step_compiled()
+            if self._step:
+                twin.set_adaptive(self.links, self._basis, self.gamma, self._c_lo, self._c_hi, self.T,
+                                  self.observer.phi, surface=self.adaptation_velocity == "surface",
+                                  on_surface=self.adapt_on_surface, prediction=self.prediction_gain)
+        return twin
+
+    def _compiled_sample(self, obs, obs_twin, twin, y, ref):
+        """``__call__`` after the observer's first sample in one compiled call, the adaptive step of (5.5.10)
+        included (:meth:`step_compiled`; else :meth:`ObserverTracking._compiled_sample` and the Python step).
+
+        The twin then realises the next P̂ itself (π = π0 + K⁺(π_b - K π0), :meth:`LinkModel.set`'s sums) and
+        keeps it for the next sample; ``self.links`` is left where it was (nothing reads it on this path) and
+        is set again, and pushed, whenever P̂ or σ̂ is not the twin's own: after ``reset``, ``set_memory`` or a
+        Python sample. The same arithmetic in the same order as the Python path (``tests/test_native_observer.py``).
+        """
+        if not self._step:
+            return super()._compiled_sample(obs, obs_twin, twin, y, ref)
+        held = self._twin_estimate
+        handover = None
+        if held is None or held[0] is not self._c or held[1] is not self.P_hat:
+            self.links.set(self.P_hat)  # (ConfigError for a non-finite P̂, as on the Python path)
+            twin.push(self.links)
+            handover = (self._c, self.P_hat)
+        obs.u_prev = np.array(self._u_held, dtype=float)
+        tau_s = obs._filtered_spring_torque(y)
+        prev, x1h, x2h, q1c, count, zeta, u, th, ek, _, _, V, c, P, dc, dP, status = twin.adaptive_law(
+            obs_twin, obs._prev, y.q2, y.v2, y.a2, obs.u_prev, tau_s, obs.x1_hat, obs.x2_hat, ref, handover)
+        obs._prev, obs.x1_hat, obs.x2_hat, obs.q1c = prev, x1h, x2h, q1c
+        obs.evaluations += count
+        if obs_twin.robust:
+            obs.last_zeta = obs_twin.last_zeta = zeta
+        self._u_held = u
+        log = {"q1_hat": x1h, "v1_hat": x2h, "q1c": q1c, "theta_d": th, "e_ktheta": ek, "V": np.array([V]),
+               "P_hat": self.P_hat}  # (P̂ and σ̂ of this sample: arrays never written in place)
+        if self._basis is not None:
+            log["scales"] = self._c
+        self._log = log
+        self._c, self._dc, self.P_hat, self._dP = c, dc, P, dP
+        self._twin_estimate = None if status == 2 else (c, P)  # (2: a non-finite P̂, not realised)
+        return u
 
     def _consistent(self, P, q_now) -> bool:
         """M̂(P) ⪰ min_inertia·I at the current configuration and the consistency configurations."""
@@ -1011,7 +1092,8 @@ class AdaptiveObserverTracking(ObserverTracking):
             self._dP = np.zeros_like(self.P_hat)  # off the surface ŝ_q is no estimate of s_q: hold P̂
             self._dc = np.zeros_like(self._c)
             return
-        g = Y.T @ s if self._basis is None else self._basis.T @ (Y.T @ s)  # Y_dᵀ ŝ_q, or Bᵀ Y_dᵀ ŝ_q
+        # Y_dᵀ ŝ_q, or Bᵀ Y_dᵀ ŝ_q, each column summed top to bottom (dot_cols: the compiled step's order)
+        g = dot_cols(Y, s) if self._basis is None else dot_cols(self._basis, dot_cols(Y, s))
         new = np.minimum(np.maximum(self._c + self.T * (-self.gamma * g), self._c_lo), self._c_hi)  # (5.5.10), clipped
         if self.min_inertia is not None and self._basis is None:  # keep M̂ positive definite (shorter steps)
             step = new - self._c

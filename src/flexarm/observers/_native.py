@@ -11,7 +11,8 @@ parameters change):
 * :class:`LinksTwin`: θd of (5.3.1)/(5.4.8) with its analytic θ̇d, θ̈d along the model-predicted link
   motion (``_Tracking.theta_d_derivatives`` of :mod:`flexarm.control.tracking`), M(q1) and Y_d, and a whole
   sample of FullStateTracking or of ObserverTracking (with its observer's update: :meth:`LinksTwin.observer_law`)
-  in one call.
+  in one call, and of AdaptiveObserverTracking with its step of (5.5.10) (:meth:`LinksTwin.adaptive_law`: Y_dᵀ ŝ,
+  the clip, P̂ = B σ̂, then the next P̂'s π realised and set in the twin, which keeps it for the next sample).
 
 The Python paths stay the reference: the C++ does the same arithmetic in the same order (no
 matrix-vector product on either side: the Coriolis terms are velocity products by a zero-gravity RNEA,
@@ -72,6 +73,10 @@ def _declare(lib) -> None:
     lib.fsl_full_state.restype = None
     lib.fsl_observer_law.argtypes = [vp, vp, vp, i, i]
     lib.fsl_observer_law.restype = i
+    lib.fsl_set_adaptive.argtypes = [vp, i, vp, vp, vp, vp, d, vp, i, i, d, vp, vp, vp]
+    lib.fsl_set_adaptive.restype = None
+    lib.fsl_adaptive_law.argtypes = [vp, vp, vp, i]
+    lib.fsl_adaptive_law.restype = i
 
 
 def library():
@@ -285,6 +290,87 @@ class LinksTwin(_Twin):
         return (C[:4 * n], C[9 * n:10 * n], C[10 * n:11 * n], C[11 * n:12 * n], count, float(C[12 * n]),
                 C[o:o + n], C[o + n:o + 2 * n], C[o + 2 * n:o + 3 * n], C[o + 3 * n:o + 4 * n], C[o + 4 * n:o + 5 * n],
                 float(C[22 * n + 1]), self._Wo_Y.copy() if regressor else None)
+
+    def push(self, links) -> None:
+        """Push the realised π and D of ``links`` now, changed or not (:meth:`sync` pushes on a change only;
+        after :meth:`adaptive_law` the twin's inertias are its own P̂'s, which ``links`` does not follow)."""
+        self._links_P = None
+        self.sync(links)
+
+    def set_adaptive(self, links, basis, gamma, lower, upper, T: float, phi, *, surface: bool, on_surface: bool,
+                     prediction: float) -> None:
+        """The constants of the compiled adaptive step of (5.5.10) (:meth:`adaptive_law`).
+
+        Parameters
+        ----------
+        links : LinkModel
+            The law's link model: its realisation π = π0 + K⁺(π_b - K π0) (``_pi0``, ``_Kpinv``, ``_Kpi0``).
+        basis : (r + n, a) or None
+            B of P̂ = B σ̂ (the law's ``scales``), or None: the estimate is P̂ itself (a = r + n).
+        gamma, lower, upper : (a,)
+            Γ [per unit of Y_dᵀ ŝ_q] and the clip box of the adapted coordinates.
+        T : float
+            Sample time [s].
+        phi : (n,)
+            The observer's boundary layer φ = Λ1 τ_b [rad] (the on-surface test |q1c - x̂1| < φ).
+        surface, on_surface : bool
+            ŝ_q + w drives the step (``adaptation_velocity="surface"``); hold the step off the sliding surface
+            (``adapt_on_surface``).
+        prediction : float
+            c of the composite term + c w (``prediction_gain``).
+        """
+        n, r = self.n, links.r
+        a = r + n if basis is None else basis.shape[1]
+        keep = [_c(x) for x in (gamma, lower, upper, phi, links._Kpinv, links._pi0, links._Kpi0)]
+        if basis is not None:
+            keep.append(_c(basis))
+        for x, size, label in zip(keep, (a, a, a, n, 10 * n * r, 10 * n, r, (r + n) * a),
+                                  ("gamma", "lower", "upper", "phi", "Kpinv", "pi0", "Kpi0", "basis"), strict=False):
+            if x.size != size:
+                raise ValueError(f"{label} has {x.size} entries, expected {size}")
+        self.lib.fsl_set_adaptive(self.handle, a, keep[7].ctypes.data if basis is not None else None,
+                                  *(x.ctypes.data for x in keep[:3]), float(T), keep[3].ctypes.data, int(surface),
+                                  int(on_surface), float(prediction), *(x.ctypes.data for x in keep[4:7]))
+        rn = r + n
+        base = 27 * n + 2 + n * rn + n * n  # after observer_law's workspace
+        # workspace: observer_law's, then the estimate c (a), P̂ (r + n) (in: this sample's; out: the next one's),
+        # ĉ̇ (a), P̂̇ (r + n), status
+        self._Wa = W = np.zeros(base + 2 * a + 2 * rn + 1)
+        self._Wap = W.ctypes.data
+        self._Wa_in, self._Wa_tau, self._Wa_x = W[:8 * n], W[8 * n:9 * n], W[9 * n:11 * n]
+        self._Wa_R = W[12 * n + 1:17 * n + 1]
+        self._Wa_c, self._Wa_P = W[base:base + a], W[base + a:base + a + rn]
+        self._Wa_base, self._Wa_a = base, a
+
+    def adaptive_law(self, obs_twin, prev, q21, v21, a2, u, tau_s, x1h, x2h, ref, estimate=None):
+        """One sample of AdaptiveObserverTracking: :meth:`observer_law` with Y_d, then the adaptive step of
+        (5.5.10) from :meth:`set_adaptive` (the next sample's P̂ realised in the twin, which ``links`` then
+        does not follow: see :meth:`push`).
+
+        ``estimate`` = (ĉ, P̂) of this sample (σ̂ or P̂, and P̂) when the twin does not hold them already (its
+        last call's results); None: the twin's. Returns (prev, x̂1, x̂2, q1c, evaluations, ζ, u, θd, e_kθ, ŝ_q, w, V,
+        ĉ, P̂, ĉ̇, P̂̇ of the next sample, status: 0 stepped, 1 held off the sliding surface, 2 a non-finite
+        P̂, not realised), fresh arrays (views of one copy).
+        """
+        n = self.n
+        if estimate is not None:
+            self._Wa_c[:] = estimate[0]
+            self._Wa_P[:] = estimate[1]
+        np.concatenate((prev, q21, v21, a2, u), out=self._Wa_in)
+        if tau_s is not None:
+            self._Wa_tau[:] = tau_s
+        np.concatenate((x1h, x2h), out=self._Wa_x)
+        np.concatenate((ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q), out=self._Wa_R)
+        count = self.lib.fsl_adaptive_law(self.handle, obs_twin.handle, self._Wap, tau_s is not None)
+        b, a = self._Wa_base, self._Wa_a
+        rn = self._Y.shape[1]
+        C = self._Wa[:22 * n + 2].copy()
+        E = self._Wa[b:].copy()
+        o = 17 * n + 1
+        return (C[:4 * n], C[9 * n:10 * n], C[10 * n:11 * n], C[11 * n:12 * n], count, float(C[12 * n]),
+                C[o:o + n], C[o + n:o + 2 * n], C[o + 2 * n:o + 3 * n], C[o + 3 * n:o + 4 * n], C[o + 4 * n:o + 5 * n],
+                float(C[22 * n + 1]), E[:a], E[a:a + rn], E[a + rn:2 * a + rn], E[2 * a + rn:2 * a + 2 * rn],
+                int(E[-1]))
 
     def theta_derivatives(self, ref, q1, v1, q2, v2, mass: bool = False, regressor: bool = False):
         """(θd, θ̇d, θ̈d, s, e, M̂ or None, Y_d or None) at (q1, v1, q2, v2) for the reference sample ``ref``,

@@ -569,6 +569,16 @@ struct Links {
     for (int i = 0; i < n; ++i) tmp[i] = x[i] * (k[i] * y[i]);
     return np_sum(tmp.data(), n);
   }
+
+  // --- adaptive step (5.5.10): AdaptiveObserverTracking's constants (fsl_set_adaptive) and scratch
+  int na = 0;  // adapted coordinates: σ̂ (with the basis B, P̂ = B σ̂) or P̂ itself (a = r + n)
+  bool basis = false, surface = false, on_surface = false;
+  double adapt_T = 0.0, prediction = 0.0;
+  std::vector<double> B, gam, c_lo, c_hi, phi, Kpinv, pi0, Kpi0, sw, g1, gsig, dpi, pi_new;
+
+  // numpy's maximum and minimum of two float64 (a NaN in either propagates)
+  static double np_maximum(double x, double y) { return (x >= y || std::isnan(x)) ? x : y; }
+  static double np_minimum(double x, double y) { return (x <= y || std::isnan(x)) ? x : y; }
 };
 
 }  // namespace
@@ -742,6 +752,127 @@ int fsl_observer_law(void* hl, void* ho, double* W, int given_tau_s, int want_Y)
     s_o[i] = s[i];
   }
   *V = 0.5 * (((l->quad(M, s) + l->quad(M, w)) + l->weighted(ek, DmK4.data(), ek)) + l->weighted(d.data(), Ks.data(), d.data()));
+  return count;
+}
+
+// --- adaptive step (5.5.10)
+// AdaptiveObserverTracking's adaptive step, compiled into its sample (fsl_adaptive_law). a: the adapted
+// coordinates, σ̂ with the basis B ((r + n, a) row-major, P̂ = B σ̂) or P̂ itself when B is null (a = r + n);
+// gamma, lo, hi (a,): Γ and the clip box of (5.5.10); T [s]; phi (n,): the observer's boundary layer
+// φ = Λ1 τ_b [rad]; surface: ŝ_q + w drives the step; on_surface: hold it while the observer is off its
+// sliding surface; prediction: c of the composite term + c w; Kpinv (10n, r) row-major, pi0 (10n,), Kpi0 (r,):
+// the realisation π = π0 + K⁺(π_b - K π0) of LinkModel.set.
+void fsl_set_adaptive(void* h, int a, const double* B, const double* gamma, const double* lo, const double* hi,
+                      double T, const double* phi, int surface, int on_surface, double prediction,
+                      const double* Kpinv, const double* pi0, const double* Kpi0) {
+  Links* l = static_cast<Links*>(h);
+  const int n = l->n, r = l->r, rn = r + n;
+  l->na = a;
+  l->basis = B != nullptr;
+  if (l->basis) l->B.assign(B, B + rn * a); else l->B.clear();
+  l->gam.assign(gamma, gamma + a);
+  l->c_lo.assign(lo, lo + a);
+  l->c_hi.assign(hi, hi + a);
+  l->adapt_T = T;
+  l->phi.assign(phi, phi + n);
+  l->surface = surface != 0;
+  l->on_surface = on_surface != 0;
+  l->prediction = prediction;
+  l->Kpinv.assign(Kpinv, Kpinv + 10 * n * r);
+  l->pi0.assign(pi0, pi0 + 10 * n);
+  l->Kpi0.assign(Kpi0, Kpi0 + r);
+  l->sw.assign(n, 0.0);
+  l->g1.assign(rn, 0.0);
+  l->gsig.assign(a, 0.0);
+  l->dpi.assign(r, 0.0);
+  l->pi_new.assign(10 * n, 0.0);
+}
+
+// One sample of AdaptiveObserverTracking: fsl_observer_law with Y_d on W, then the step of (5.5.10) as
+// AdaptiveObserverTracking._adapt (the same operations in the same order; the sums left to right, as
+// flexarm._ordered's dot_cols / dot_rows) on the block A = W + 27n + 2 + n (r + n) + n²: in ĉ (a: σ̂ or P̂)
+// and P̂ (r + n) of this sample, replaced by the next sample's; out ĉ̇ (a), P̂̇ (r + n) and a status (0: stepped;
+// 1: held, the observer off its sliding surface; 2: stepped to a non-finite P̂, not realised). After a finite
+// step the twin's inertias and D are those of the new P̂ (π realised as LinkModel.set does, fsl_set_links), for
+// the next sample. Returns the observer's rhs evaluations.
+int fsl_adaptive_law(void* hl, void* ho, double* W, int given_tau_s) {
+  Links* l = static_cast<Links*>(hl);
+  const int n = l->n, r = l->r, rn = r + n, a = l->na;
+  const int count = fsl_observer_law(hl, ho, W, given_tau_s, 1);
+  const double *x1h = W + 9 * n, *q1c = W + 11 * n;
+  const double* out = W + 17 * n + 1;  // u, θd, e_kθ, ŝ_q, w (n each), V, Y_d
+  const double *s = out + 3 * n, *w = out + 4 * n, *Y = out + 5 * n + 1;
+  double* A = W + 27 * n + 2 + n * rn + n * n;
+  double *c = A, *P = A + a, *dc = P + rn, *dP = dc + a, *status = dP + rn;
+  double* sw = l->sw.data();
+  for (int i = 0; i < n; ++i) {  // the velocity error that drives the step
+    double x = s[i];
+    if (l->surface) x = x + w[i];  // x2 = x̂2 + w on the sliding surface (Remark 5.4.1)
+    if (l->prediction != 0.0) x = x + l->prediction * w[i];
+    sw[i] = x;
+  }
+  bool off = false;
+  if (l->on_surface)
+    for (int i = 0; i < n; ++i)
+      if (std::fabs(q1c[i] - x1h[i]) >= l->phi[i]) off = true;
+  if (off) {  // off the surface ŝ_q is no estimate of s_q: hold P̂ (zero rate), the inertias stay
+    for (int j = 0; j < a; ++j) dc[j] = 0.0;
+    for (int k = 0; k < rn; ++k) dP[k] = 0.0;
+    *status = 1.0;
+    return count;
+  }
+  double* g1 = l->g1.data();  // Y_dᵀ ŝ, each column summed top to bottom (dot_cols)
+  for (int k = 0; k < rn; ++k) {
+    double x = Y[k] * sw[0];
+    for (int i = 1; i < n; ++i) x = x + Y[i * rn + k] * sw[i];
+    g1[k] = x;
+  }
+  const double* g = g1;
+  const double* B = l->B.data();
+  if (l->basis) {  // Bᵀ (Y_dᵀ ŝ) (dot_cols)
+    double* gb = l->gsig.data();
+    for (int j = 0; j < a; ++j) {
+      double x = B[j] * g1[0];
+      for (int k = 1; k < rn; ++k) x = x + B[k * a + j] * g1[k];
+      gb[j] = x;
+    }
+    g = gb;
+  }
+  const double T = l->adapt_T;
+  for (int j = 0; j < a; ++j) {  // (5.5.10), clipped to the box
+    const double cn = Links::np_minimum(Links::np_maximum(c[j] + T * (-l->gam[j] * g[j]), l->c_lo[j]), l->c_hi[j]);
+    dc[j] = (cn - c[j]) / T;
+    c[j] = cn;
+  }
+  bool finite = true;
+  for (int k = 0; k < rn; ++k) {  // P̂ = B σ̂, each row summed left to right (dot_rows)
+    double x;
+    if (l->basis) {
+      const double* Bk = B + k * a;
+      x = Bk[0] * c[0];
+      for (int j = 1; j < a; ++j) x = x + Bk[j] * c[j];
+    } else {
+      x = c[k];
+    }
+    dP[k] = (x - P[k]) / T;
+    P[k] = x;
+    if (!std::isfinite(x)) finite = false;
+  }
+  if (!finite) {  // (the law's next sample reports it through LinkModel.set, as the Python path does)
+    *status = 2.0;
+    return count;
+  }
+  double* d = l->dpi.data();  // π = π0 + K⁺(π_b - K π0), each row summed left to right (dot_rows)
+  for (int k = 0; k < r; ++k) d[k] = P[k] - l->Kpi0[k];
+  double* pi = l->pi_new.data();
+  for (int j = 0; j < 10 * n; ++j) {
+    const double* Kj = l->Kpinv.data() + static_cast<std::size_t>(j) * r;
+    double x = Kj[0] * d[0];
+    for (int k = 1; k < r; ++k) x = x + Kj[k] * d[k];
+    pi[j] = l->pi0[j] + x;
+  }
+  fsl_set_links(hl, pi, P + r);
+  *status = 0.0;
   return count;
 }
 }

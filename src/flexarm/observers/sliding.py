@@ -68,6 +68,7 @@ import numpy as np
 import scipy.signal
 
 from flexarm import native
+from flexarm._ordered import dot_rows
 from flexarm.errors import ConfigError
 from flexarm.observers import _native
 from flexarm.protocols import StateObserver
@@ -129,13 +130,30 @@ class LinkModel:
         return np.concatenate([self.base.project(self._pi0), self.fj.link_damping])
 
     def set(self, P) -> None:
-        """Realise P1 = [π_b; D] (shape (r + n,))."""
+        """Realise P1 = [π_b; D]: π = π0 + K⁺(π_b - K π0) and D.
+
+        Each row of the product K⁺(·) is summed left to right (``flexarm._ordered.dot_rows``, not BLAS's
+        order): the compiled adaptive step of :class:`~flexarm.control.tracking.AdaptiveObserverTracking`
+        realises its next P̂ in C++ the same way, bit for bit. A P equal to the current one is a no-op (an
+        adaptive law calls this every sample).
+
+        Parameters
+        ----------
+        P : (r + n,)
+            Base parameters π_b [kg, kg m, kg m²] (in the order of ``names``), then the link dampings D
+            [N m s/rad].
+
+        Raises
+        ------
+        ConfigError
+            P of another shape, or not finite.
+        """
         P = np.asarray(P, dtype=float)
         if P.shape != self._shape or not np.isfinite(P).all():
             raise ConfigError(f"P has shape {P.shape}, expected ({self.size},) = {list(self.names)}; finite")
         if self.P is not None and not (P != self.P).any():  # (an adaptive law calls this every sample)
             return
-        pi = self._pi0 + self._Kpinv @ (P[:self.r] - self._Kpi0)
+        pi = self._pi0 + dot_rows(self._Kpinv, P[:self.r] - self._Kpi0)
         self.pi = pi  # the realised inertial vector (10 per body), what a compiled twin loads
         self._pending = True  # written into the Pinocchio model when the Python dynamics is next used
         self.P = P.copy()
