@@ -49,6 +49,13 @@ Digital implementation (the thesis does not say; this is the choice made here):
   (``flexarm.observers._native``, ``_sliding.cpp``) with the same arithmetic in the same order,
   bitwise identical to this module's Python path, which stays the reference. No matrix-vector product
   is formed (a BLAS product sums in an order, with FMA, that the C++ cannot reproduce): see the next item.
+  The 4m evaluations of a sample sit at only 2m + 1 link positions x1(s_j) (RK4's stages 2 and 3 share
+  their instant, as do stage 4 and the next step's stage 1), so the kernel runs Pinocchio's ABA and RNEA
+  split at the configuration: the joint transforms once per position, the articulated-body inertias
+  (ABA's backward pass over q, with U and D⁻¹) once per position and parameter set, and per evaluation
+  only the velocity and torque passes, with the same statements as Pinocchio's so the same bits
+  (``tests/test_native_observer.py``, every 1-DOF joint type). On the 7-DOF panda this took the compiled
+  update from ~16 full ABA + RNEA pairs to ~9 configurations + 16 velocity passes, 2-3x cheaper.
 * Generic over any URDF: every M⁻¹(·) is one ABA call (:meth:`flexarm.dynamics.ParameterizedDynamics.forward`)
   on a model whose inertias realise the (estimated) base parameters, never an explicit inverse. Λ2 sgn and β
   are combined into one ABA solve:
