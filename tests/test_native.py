@@ -465,3 +465,20 @@ def test_every_kernel_source_finds_its_shared_header():
 
     for source in (_native.SOURCE, _native_laws.SOURCE):
         assert [h.name for h in native.local_includes(source)] == ["_pinocchio_model.hpp"]
+
+
+def test_build_all_starts_the_largest_source_first_and_reports_in_registration_order(monkeypatch, tmp_path):
+    """Longest build first (the source's size standing for it), so that it does not run alone at the end;
+    the report keeps the registration order."""
+    sources = {name: tmp_path / f"{name}.cpp" for name in ("small", "large", "medium")}
+    for name, size in (("small", 10), ("large", 1000), ("medium", 100)):
+        sources[name].write_text("/" * size)
+    monkeypatch.setattr(native, "KERNELS", {})
+    for name, source in sources.items():
+        native.register(source, abi=1, what=name)
+    started = []
+    monkeypatch.setattr(native, "build", lambda source, *, abi, what, verbose: started.append(what) or source)
+    report = native.build_all(jobs=1, verbose=False)
+    assert started == ["large", "medium", "small"]
+    assert [what for what, _, _ in report] == ["small", "large", "medium"]
+    assert [path for _, path, _ in report] == list(sources.values())

@@ -78,7 +78,12 @@ def build_all(jobs: int = 2, verbose: bool = True) -> list[tuple[str, Path | Non
     """Build every registered kernel that is not cached yet, ``jobs`` compilers at a time (each build says
     on stderr what it builds; a cached one says nothing). Returns (what, library path or None, error or
     None) per kernel, in registration order: a kernel that cannot be built is reported, not raised (its
-    callers then run the Python path, with one warning)."""
+    callers then run the Python path, with one warning).
+
+    The builds start largest source first (longest-processing-time first, the source's size standing for
+    its compile time): started last, the longest build runs alone at the end while the other compiler
+    idles (measured on 2 cores: the plant step and the law kernels first, then the observers' 258 s alone,
+    329 s in all)."""
     from concurrent.futures import ThreadPoolExecutor
 
     def one(item):
@@ -88,8 +93,17 @@ def build_all(jobs: int = 2, verbose: bool = True) -> list[tuple[str, Path | Non
         except Exception as exc:  # reported to the caller
             return what, None, f"{type(exc).__name__}: {' '.join(str(exc).split())[:300]}"
 
+    def size(source: Path) -> int:
+        try:
+            return Path(source).stat().st_size
+        except OSError:  # a missing source: its build reports it
+            return 0
+
+    items = list(KERNELS.items())
+    order = sorted(range(len(items)), key=lambda k: -size(items[k][0]))
     with ThreadPoolExecutor(max_workers=max(1, int(jobs))) as pool:  # the compilers are subprocesses
-        return list(pool.map(one, list(KERNELS.items())))
+        done = dict(zip(order, pool.map(one, [items[k] for k in order]), strict=True))
+    return [done[k] for k in range(len(items))]
 
 
 def enabled() -> bool:
