@@ -26,9 +26,10 @@ the algorithms with ``Eigen::Ref<const VectorXd>`` arguments where Pinocchio's p
 otherwise be instantiated for ``VectorXd`` (``aba``, ``crba``): that is the instantiation
 ``libpinocchio_default`` ships, declared ``extern`` under ``PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION``; (3)
 gets the joint torque regressor from the library through the header's declaration (the template is
-``inline``, which an ``extern template`` does not keep the compiler from instantiating). The plant step went
-from ~185 s to ~30 s, the law kernels from ~290 s to ~35 s. The headers a source includes with quotes are
-part of its cache key (:func:`local_includes`): editing the shared header rebuilds its kernels.
+``inline``, which an ``extern template`` does not keep the compiler from instantiating). The plant step
+went from ~185 s to ~27 s, the law kernels from ~245 s to ~37 s (medians of two builds). The headers a
+source includes with quotes are part of its cache key (:func:`local_includes`): editing the shared header
+rebuilds its kernels.
 """
 
 from __future__ import annotations
