@@ -462,8 +462,9 @@ def test_every_kernel_source_finds_its_shared_header():
     """The package's kernels that include the shared model header find it where the compiler will (the source's
     own folder), so it ships as package data next to them."""
     from flexarm.control import _native_laws
+    from flexarm.observers import _native as _native_observers
 
-    for source in (_native.SOURCE, _native_laws.SOURCE):
+    for source in (_native.SOURCE, _native_laws.SOURCE, _native_observers.SOURCE):
         assert [h.name for h in native.local_includes(source)] == ["_pinocchio_model.hpp"]
 
 

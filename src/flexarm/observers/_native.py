@@ -1,6 +1,6 @@
 """Optional compiled kernels of the chapter-5 sliding observers and tracking laws (``_sliding.cpp``).
 
-Two compiled twins, each with its own Pinocchio Model/Data loaded from the arm's ``model.saveToString()``
+Two compiled twins, each with its own Pinocchio Model/Data rebuilt from the arm's :func:`flexarm.native.model_arrays`
 and the inertias of the link parameters in use (a :class:`~flexarm.observers.sliding.LinkModel`'s
 realised inertial vector π, 10 per body, and its dampings D, pushed again whenever the LinkModel's
 parameters change):
@@ -37,7 +37,7 @@ import numpy as np
 
 from flexarm import native
 
-ABI_VERSION = 4
+ABI_VERSION = 5  # 5: the models cross as flexarm.native.model_arrays, not serialised
 WHAT = "sliding observer and tracking kernels"
 SOURCE = native.register(Path(__file__).with_name("_sliding.cpp"), abi=ABI_VERSION, what=WHAT)
 
@@ -46,7 +46,7 @@ def _declare(lib) -> None:
     vp, i, d, sz = ctypes.c_void_p, ctypes.c_int, ctypes.c_double, ctypes.c_size_t
     lib.fso_abi_version.restype = i
     lib.fso_create.restype = vp
-    lib.fso_create.argtypes = [ctypes.c_char_p, sz, i, i, d, i] + [vp] * 9
+    lib.fso_create.argtypes = [vp, sz, vp, sz, i, i, d, i] + [vp] * 9  # the model as native.model_arrays
     lib.fso_destroy.argtypes = [vp]
     lib.fso_destroy.restype = None
     lib.fso_set_links.argtypes = [vp, vp, vp]
@@ -60,7 +60,7 @@ def _declare(lib) -> None:
     lib.fso_split.argtypes = [vp]
     lib.fso_split.restype = i
     lib.fsl_create.restype = vp
-    lib.fsl_create.argtypes = [ctypes.c_char_p, sz, i, vp, vp, vp, vp, i, vp]
+    lib.fsl_create.argtypes = [vp, sz, vp, sz, i, vp, vp, vp, vp, i, vp]
     lib.fsl_destroy.argtypes = [vp]
     lib.fsl_destroy.restype = None
     lib.fsl_set_links.argtypes = [vp, vp, vp]
@@ -109,7 +109,9 @@ class _Twin:
     def __init__(self, lib, links):
         self.lib, self.n = lib, links.n
         self._links_P = None  # the LinkModel.P array last pushed (LinkModel.set makes a new one on change)
-        self._blob = links.arm.model.saveToString().encode()
+        # the model as arrays (ConfigError for a joint type they do not carry: twin() warns, Python path)
+        self._model = native.model_arrays(links.arm.model)
+        self._model_args = tuple(x for a in self._model for x in (a.ctypes.data, a.size))
         self._pi = np.zeros(10 * links.n)
         self._D = np.zeros(links.n)
         self._pi_p, self._D_p = self._pi.ctypes.data, self._D.ctypes.data
@@ -153,7 +155,7 @@ class ObserverTwin(_Twin):
         literal = obs.layer_time == 0.0
         slope = np.zeros(n) if literal else obs._slope
         keep = [_c(a) for a in (obs.Ks, obs.Jm, obs.Dm, obs.Q, obs.L1, obs.G1, obs.G2, slope, obs._coef)]
-        handle = lib.fso_create(self._blob, len(self._blob), n, obs.m, obs.T, int(literal),
+        handle = lib.fso_create(*self._model_args, n, obs.m, obs.T, int(literal),
                                 *(a.ctypes.data for a in keep))
         if not handle:
             raise RuntimeError("the compiled observer could not load the Pinocchio model")
@@ -231,7 +233,7 @@ class LinksTwin(_Twin):
         n, r = self.n, links.r
         keep = [_c(a) for a in (Ks, K1, K2, consts)]
         cols = np.ascontiguousarray(links.base.columns, dtype=np.int64)
-        handle = lib.fsl_create(self._blob, len(self._blob), n, *(a.ctypes.data for a in keep), r, cols.ctypes.data)
+        handle = lib.fsl_create(*self._model_args, n, *(a.ctypes.data for a in keep), r, cols.ctypes.data)
         if not handle:
             raise RuntimeError("the compiled tracking kernel could not load the Pinocchio model")
         self.handle = handle

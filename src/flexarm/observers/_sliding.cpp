@@ -1,6 +1,6 @@
 // Compiled kernels of flexarm's chapter-5 sliding observers and tracking laws, see _native.py.
 //
-// Two twins, each holding its own Pinocchio Model (loaded from model.saveToString(), inertias set from
+// Two twins, each holding its own Pinocchio Model (rebuilt from flexarm.native.model_arrays, inertias set from
 // the realised inertial vector π of a LinkModel) and Data:
 //
 // * Obs: one sample of SlidingObserver.update (the q1 interval means, x1(t), θ(t) at the 2m + 1 RK4
@@ -30,12 +30,15 @@
 #include <pinocchio/multibody.hpp>
 #include <pinocchio/algorithm/aba.hpp>
 #include <pinocchio/algorithm/crba.hpp>
-#include <pinocchio/algorithm/regressor.hpp>
 #include <pinocchio/algorithm/rnea.hpp>
-#include <pinocchio/serialization.hpp>
+
+#include "../_pinocchio_model.hpp"
 
 namespace {
 using Vec = Eigen::VectorXd;
+// Pinocchio's algorithms take their vectors as Eigen::Ref<const VectorXd>: the instantiation libpinocchio_default
+// ships, so the fallback calls below link to it instead of compiling their own (see control/_laws.cpp).
+using CRef = Eigen::Ref<const Vec>;
 
 // numpy's pairwise summation of a contiguous float64 run (add.reduce, PW_BLOCKSIZE 128)
 double np_sum(const double* a, long n) {
@@ -226,8 +229,9 @@ struct Arm {
   bool split = false, configured = false, articulated = false;
   Vec sq;
 
-  bool load(const char* s, std::size_t len, int nj) {
-    model.loadFromString(std::string(s, len));
+  // the model from flexarm.native.model_arrays (_pinocchio_model.hpp); false when it cannot be rebuilt
+  bool load(const std::int64_t* ints, std::size_t n_ints, const double* reals, std::size_t n_reals, int nj) {
+    if (!flexarm::build_model(ints, n_ints, reals, n_reals, model).empty()) return false;
     if (model.nq != nj || model.nv != nj || model.njoints != nj + 1) return false;
     data = pinocchio::Data(model);
     sdata = pinocchio::Data(model);
@@ -290,7 +294,7 @@ struct Arm {
       return;
     }
     model.gravity.setZero();
-    pinocchio::rnea(model, data, q, v, zero);
+    pinocchio::rnea(model, data, CRef(q), CRef(v), CRef(zero));
     model.gravity = gravity;
     for (int i = 0; i < n; ++i) res[i] = data.tau[i];
   }
@@ -304,7 +308,7 @@ struct Arm {
       for (int i = 0; i < n; ++i) res[i] = sdata.tau[i];
       return;
     }
-    pinocchio::rnea(model, data, q, v, a);
+    pinocchio::rnea(model, data, CRef(q), CRef(v), CRef(a));
     for (int i = 0; i < n; ++i) res[i] = data.tau[i];
   }
 
@@ -327,7 +331,7 @@ struct Arm {
       for (int i = 0; i < n; ++i) res[i] = sdata.ddq[i];
       return;
     }
-    pinocchio::aba(model, data, q, v, a);
+    pinocchio::aba(model, data, CRef(q), CRef(v), CRef(a));
     for (int i = 0; i < n; ++i) res[i] = data.ddq[i];
   }
 };
@@ -504,10 +508,10 @@ struct Links {
       Vec& v = arm.v;
       for (int i = 0; i < n; ++i) { q[i] = q1[i]; v[i] = vm[i]; }
       const int rn = r + n;
-      Eigen::MatrixXd Yp = pinocchio::computeJointTorqueRegressor(arm.model, data, q, v, qrdd);
+      Eigen::MatrixXd Yp = flexarm::joint_torque_regressor(arm.model, data, q, v, qrdd);
       for (int i = 0; i < n; ++i) v[i] = vd[i];
       arm.model.gravity.setZero();
-      const Eigen::MatrixXd& Ym = pinocchio::computeJointTorqueRegressor(arm.model, data, q, v, arm.zero);
+      const Eigen::MatrixXd& Ym = flexarm::joint_torque_regressor(arm.model, data, q, v, arm.zero);
       arm.model.gravity = arm.gravity;
       for (int i = 0; i < n; ++i) {
         for (int k = 0; k < r; ++k) {
@@ -546,7 +550,7 @@ struct Links {
     if (M) {
       Vec& q = arm.q;
       for (int i = 0; i < n; ++i) q[i] = q1[i];
-      pinocchio::crba(arm.model, arm.data, q);
+      pinocchio::crba(arm.model, arm.data, CRef(q));
       for (int i = 0; i < n; ++i)
         for (int j = 0; j < n; ++j) M[i * n + j] = i <= j ? arm.data.M(i, j) : arm.data.M(j, i);
     }
@@ -585,15 +589,15 @@ struct Links {
 
 extern "C" {
 
-int fso_abi_version() { return 4; }
+int fso_abi_version() { return 5; }
 
 // coef: (2m + 1, 6) rows (τ, τ², h00, h10, h01, h11) of the RK4 instants (the Python path's table)
-void* fso_create(const char* model_str, std::size_t len, int n, int m, double T, int literal, const double* Ks,
+void* fso_create(const std::int64_t* ints, std::size_t n_ints, const double* reals, std::size_t n_reals, int n, int m, double T, int literal, const double* Ks,
                  const double* Jm, const double* Dm, const double* Q, const double* L1, const double* G1,
                  const double* G2, const double* slope, const double* coef) {
   try {
     Obs* o = new Obs();
-    if (!o->arm.load(model_str, len, n)) { delete o; return nullptr; }
+    if (!o->arm.load(ints, n_ints, reals, n_reals, n)) { delete o; return nullptr; }
     o->n = n; o->m = m; o->T = T; o->h = T / m; o->literal = literal != 0;
     o->Ks = Eigen::Map<const Vec>(Ks, n); o->Jm = Eigen::Map<const Vec>(Jm, n);
     o->Dm = Eigen::Map<const Vec>(Dm, n); o->Q = Eigen::Map<const Vec>(Q, n);
@@ -645,11 +649,11 @@ int fso_split(void* h) { return static_cast<Obs*>(h)->arm.split ? 1 : 0; }
 
 // ------------------------------------------------------------------------------------- tracking laws
 // columns (r,): the base regressor's columns of Pinocchio's joint torque regressor
-void* fsl_create(const char* model_str, std::size_t len, int n, const double* Ks, const double* K1, const double* K2,
+void* fsl_create(const std::int64_t* ints, std::size_t n_ints, const double* reals, std::size_t n_reals, int n, const double* Ks, const double* K1, const double* K2,
                  const double* consts, int r, const std::int64_t* columns) {
   try {
     Links* l = new Links();
-    if (!l->arm.load(model_str, len, n)) { delete l; return nullptr; }
+    if (!l->arm.load(ints, n_ints, reals, n_reals, n)) { delete l; return nullptr; }
     l->n = n;
     l->r = r;
     l->Ks = Eigen::Map<const Vec>(Ks, n); l->K1 = Eigen::Map<const Vec>(K1, n); l->K2 = Eigen::Map<const Vec>(K2, n);
