@@ -17,6 +17,15 @@ Goal 1 of the performance issue: every law <= 150 µs per sample on the panda an
 
 from __future__ import annotations
 
+import os
+
+# Single-threaded BLAS for the whole run, set before numpy loads OpenBLAS (an inherited setting wins): the
+# laws' constructions call LAPACK (the base map's pseudo-inverse, the designs' eigenvalues), after which
+# OpenBLAS's worker threads spin for a few hundred ms; on two cores they preempt the timed loop for a
+# scheduler tick now and then (1-2 % of the panda's samples took 4.2 ms, +40-80 µs on a law's mean), a
+# cost of the thread pool, not of the law. A real-time loop runs with one BLAS thread for the same reason.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import argparse
 import statistics
 import sys
@@ -31,6 +40,7 @@ from flexarm.flexjoint import thesis, with_drives
 from flexarm.signals import ReferenceSample
 from flexarm.sim.loop import measurement
 from flexarm.sim.result import REF_KEYS
+from flexarm.sim.sizing import one_blas_thread
 from flexarm.trajectories import rest_to_rest
 
 T = 0.001
@@ -65,12 +75,14 @@ def replay_us(make_law, meas, refs, rounds: int) -> tuple[float, float, float]:
     """(min, median, max) over ``rounds`` fresh laws of the mean per-sample cost [µs] on the recording."""
     costs = []
     for _ in range(rounds):
-        law = make_law()
-        law.reset(0.0, meas[0], refs[0])
-        start = time.perf_counter()
-        for k, (y, r) in enumerate(zip(meas, refs, strict=True)):
-            law(k * T, y, r)
-        costs.append((time.perf_counter() - start) / len(meas) * 1e6)
+        # (single-threaded BLAS also where OPENBLAS_NUM_THREADS came set from outside: see the top of the file)
+        with one_blas_thread():
+            law = make_law()
+            law.reset(0.0, meas[0], refs[0])
+            start = time.perf_counter()
+            for k, (y, r) in enumerate(zip(meas, refs, strict=True)):
+                law(k * T, y, r)
+            costs.append((time.perf_counter() - start) / len(meas) * 1e6)
     return min(costs), statistics.median(costs), max(costs)
 
 

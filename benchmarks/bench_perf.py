@@ -54,11 +54,19 @@ MuJoCo's on both PD + gravity cases (and the anchor within its tolerance), and t
 
 from __future__ import annotations
 
+import os
+
+# Single-threaded BLAS for the whole run, set before numpy loads OpenBLAS (an inherited setting wins): the
+# laws' constructions call LAPACK (the base map's pseudo-inverse, the designs' eigenvalues), after which
+# OpenBLAS's worker threads spin for a few hundred ms; on two cores they preempt the timed loop for a
+# scheduler tick now and then (1-2 % of the panda's samples took 4.2 ms, +40-80 µs on a law's mean), a
+# cost of the thread pool, not of the law. A real-time loop runs with one BLAS thread for the same reason.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import argparse
 import contextlib
 import functools
 import itertools
-import os
 import sys
 import time
 import timeit
