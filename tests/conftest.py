@@ -17,6 +17,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 import flexarm as fa
@@ -56,6 +57,33 @@ def lib():
         pytest.skip("native plant step unavailable (no compiler/headers, or FLEXARM_NATIVE=0)")
     return lib
 
+
+
+@pytest.fixture(scope="module")
+def sliding_kernels():
+    """The compiled chapter-5 kernels' library (observers and tracking laws; the test is skipped where it cannot
+    be built or is disabled)."""
+    from flexarm import native
+    from flexarm.observers import _native as _sliding
+
+    lib = _sliding.library() if native.enabled() else None
+    if lib is None:
+        pytest.skip("compiled sliding observer kernels unavailable (no compiler/headers, or FLEXARM_NATIVE=0)")
+    return lib
+
+
+@pytest.fixture(scope="module")
+def ch5_moves():
+    """{"scara2", "panda"}: (plant, reference) of the compiled chapter-5 tests: the thesis SCARA and the flexible
+    panda, each a 0.4 s rest-to-rest move (order 9)."""
+    from flexarm.scenarios.baselines import flexible_panda
+    from flexarm.trajectories import rest_to_rest
+
+    scara = thesis.scara2()
+    q0 = np.array([0.3, 0.9])
+    panda, p0 = flexible_panda()
+    return {"scara2": (scara, rest_to_rest(q0, q0 + np.array([0.4, -0.5]), 0.4, order=9)),
+            "panda": (panda, rest_to_rest(p0, p0 + 0.3 * np.array([1, -1, 1, -1, 1, -1, 1]), 0.4, order=9))}
 
 # --------------------------------------------------------------------------- background jobs
 # The suite runs on one core. The two long subprocess jobs it checks, the documentation build

@@ -16,36 +16,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from flexarm import native
 from flexarm.control.tracking import AdaptiveObserverTracking
-from flexarm.flexjoint import thesis
-from flexarm.observers import _native
-from flexarm.scenarios.baselines import flexible_panda
 from flexarm.sim import simulate
 from flexarm.sim.loop import measurement
-from flexarm.trajectories import rest_to_rest
 
 T = 0.001
 #: Γ_σ of the default × this: the estimate reaches the box's faces within the test's 0.3 s (the default's Γ
 #: moves it by ~1e-3 there, a face being 0.15 away)
 FAST = 1000.0
-
-
-@pytest.fixture(scope="module")
-def kernels():
-    lib = _native.library() if native.enabled() else None
-    if lib is None:
-        pytest.skip("compiled sliding observer kernels unavailable (no compiler/headers, or FLEXARM_NATIVE=0)")
-    return lib
-
-
-@pytest.fixture(scope="module")
-def arms():
-    scara = thesis.scara2()
-    q0 = np.array([0.3, 0.9])
-    panda, p0 = flexible_panda()
-    return {"scara2": (scara, rest_to_rest(q0, q0 + np.array([0.4, -0.5]), 0.4, order=9)),
-            "panda": (panda, rest_to_rest(p0, p0 + 0.3 * np.array([1, -1, 1, -1, 1, -1, 1]), 0.4, order=9))}
 
 
 def _default(plant, ref, flag, gain=1.0, **changes):
@@ -68,8 +46,8 @@ def _compare(a, b):
 
 @pytest.mark.parametrize("arm", ["scara2", "panda"])
 @pytest.mark.parametrize("gain", [1.0, FAST], ids=["default", "clipped"])
-def test_default_construction_steps_in_the_kernel_bit_identically(kernels, arms, arm, gain):
-    plant, ref = arms[arm]
+def test_default_construction_steps_in_the_kernel_bit_identically(sliding_kernels, ch5_moves, arm, gain):
+    plant, ref = ch5_moves[arm]
     fast, slow = _default(plant, ref, True, gain), _default(plant, ref, False, gain)
     a = simulate(plant, fast, ref, sample_time=T, duration=0.3)
     b = simulate(plant, slow, ref, sample_time=T, duration=0.3)
@@ -108,9 +86,9 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_the_other_options(kernels, arms, case):
+def test_the_other_options(sliding_kernels, ch5_moves, case):
     """The options the compiled step covers run it, the others keep the Python step; bit-identical either way."""
-    plant, ref = arms["scara2"]
+    plant, ref = ch5_moves["scara2"]
     changes, compiled = CASES[case]
     if changes is None or "min_inertia" in changes:
         extra = changes or {}
@@ -124,10 +102,10 @@ def test_the_other_options(kernels, arms, case):
     assert np.abs(np.diff(a.internals["P_hat"], axis=0)).max() > 0
 
 
-def test_memory_and_set_memory_mid_run(kernels, arms):
+def test_memory_and_set_memory_mid_run(sliding_kernels, ch5_moves):
     """set_memory (what the sampled-data check perturbs) hands σ̂ and P̂ back to the twin, which realises them
     again; a reset starts over: the compiled replay equals the Python one sample by sample."""
-    plant, ref = arms["panda"]
+    plant, ref = ch5_moves["panda"]
     res = simulate(plant, _default(plant, ref, False), ref, sample_time=T, duration=0.12)
     ys = [measurement(k * T, {s: res.y[s][k] for s in ("q2", "v2", "a2")}, "replay") for k in range(len(res.t))]
     refs = [ref(k * T) for k in range(len(res.t))]

@@ -21,35 +21,13 @@ import copy
 import numpy as np
 import pytest
 
-from flexarm import native
 from flexarm.control import registry
-from flexarm.flexjoint import thesis
 from flexarm.observers import RobustSlidingObserver, SlidingObserver, _native
-from flexarm.scenarios.baselines import flexible_panda
 from flexarm.sim import LowPass, simulate
 from flexarm.sim.loop import measurement
-from flexarm.trajectories import rest_to_rest
 
 T = 0.001
 LAWS = ("tracking_full_state", "tracking_observer", "tracking_adaptive")
-
-
-@pytest.fixture(scope="module")
-def kernels():
-    """The compiled kernels' library (the test is skipped where it cannot be built or is disabled)."""
-    lib = _native.library() if native.enabled() else None
-    if lib is None:
-        pytest.skip("compiled sliding observer kernels unavailable (no compiler/headers, or FLEXARM_NATIVE=0)")
-    return lib
-
-
-@pytest.fixture(scope="module")
-def arms():
-    scara = thesis.scara2()
-    q0 = np.array([0.3, 0.9])
-    panda, p0 = flexible_panda()
-    return {"scara2": (scara, rest_to_rest(q0, q0 + np.array([0.4, -0.5]), 0.4, order=9)),
-            "panda": (panda, rest_to_rest(p0, p0 + 0.3 * np.array([1, -1, 1, -1, 1, -1, 1]), 0.4, order=9))}
 
 
 def _set_native(law, flag):
@@ -61,10 +39,10 @@ def _set_native(law, flag):
 
 
 @pytest.fixture(scope="module")
-def recordings(arms, kernels):
+def recordings(ch5_moves, sliding_kernels):
     """Per arm: the motor measurements and held torques of a closed-loop run of the observer law (Python path)."""
     out = {}
-    for name, (plant, ref) in arms.items():
+    for name, (plant, ref) in ch5_moves.items():
         law = _set_native(registry.get("tracking_observer").default(plant, sample_time=T, reference=ref), False)
         res = simulate(plant, law, ref, sample_time=T, duration=0.25)
         ys = [measurement(k * T, {s: res.y[s][k] for s in ("q2", "v2", "a2")}, "replay") for k in range(len(res.t))]
@@ -109,11 +87,11 @@ def test_observer_update_is_bit_identical(recordings, arm, kind):
         assert fast.last_zeta == slow.last_zeta > 0.0
 
 
-def test_observer_rhs_kernel_matches(kernels, recordings):
+def test_observer_rhs_kernel_matches(sliding_kernels, recordings):
     """One evaluation of (5.4.2) by the kernel (fso_rhs) equals SlidingObserver.rhs at random inputs."""
     plant, _, _ = recordings["panda"]
     obs, _ = _observers(plant, "robust")
-    twin = _native.ObserverTwin(kernels, obs)
+    twin = _native.ObserverTwin(sliding_kernels, obs)
     twin.sync(obs.links)
     rng = np.random.default_rng(3)
     for _ in range(20):
@@ -172,8 +150,8 @@ def test_parameters_follow_the_link_model(recordings):
 
 @pytest.mark.parametrize("law_name", LAWS)
 @pytest.mark.parametrize("arm", ["scara2", "panda"])
-def test_closed_loop_runs_are_bit_identical(arms, kernels, monkeypatch, arm, law_name):
-    plant, ref = arms[arm]
+def test_closed_loop_runs_are_bit_identical(ch5_moves, sliding_kernels, monkeypatch, arm, law_name):
+    plant, ref = ch5_moves[arm]
     spec = registry.get(law_name)
     duration = 0.3 if arm == "scara2" else 0.15
 
@@ -199,16 +177,16 @@ def test_closed_loop_runs_are_bit_identical(arms, kernels, monkeypatch, arm, law
 
 
 @pytest.mark.parametrize("arm", ["scara2", "panda"])
-def test_kernel_theta_derivatives_match(arms, kernels, arm):
+def test_kernel_theta_derivatives_match(ch5_moves, sliding_kernels, arm):
     """θd, θ̇d, θ̈d, s, e, M̂ and Y_d of the law kernel equal the Python path at random states, with the
     adaptive law's estimate moved off the model's parameters."""
     from flexarm.control.tracking import _STEPS
 
-    plant, ref = arms[arm]
+    plant, ref = ch5_moves[arm]
     law = _set_native(registry.get("tracking_adaptive").default(plant, sample_time=T, reference=ref), False)
     law.P_hat = law.P_hat * 1.1
     law.links.set(law.P_hat)
-    twin = _native.LinksTwin(kernels, law.links, law.Ks, law.K1, law.K2, _STEPS)
+    twin = _native.LinksTwin(sliding_kernels, law.links, law.Ks, law.K1, law.K2, _STEPS)
     twin.sync(law.links)
     rng = np.random.default_rng(5)
     for k in range(10):
@@ -251,7 +229,7 @@ MIXED_URDF = """<robot name="mixed">
 </robot>"""
 
 
-def test_split_dynamics_equal_pinocchio_on_every_joint_type(kernels):
+def test_split_dynamics_equal_pinocchio_on_every_joint_type(sliding_kernels):
     """The kernels run Pinocchio's ABA and RNEA split at the configuration (joint transforms and articulated
     inertias computed once per link position and shared by the evaluations there). On an arm with every
     1-DOF joint type the split covers (RZ, RY, RX, revolute about a tilted axis, prismatic along z and along a
@@ -273,7 +251,7 @@ def test_split_dynamics_equal_pinocchio_on_every_joint_type(kernels):
     plant = FlexibleJointArm(arm, stiffness=800.0, rotor_inertia=1e-3, link_damping=0.02, motor_damping=0.1)
     obs = RobustSlidingObserver(plant, Q=30.0, lambda1=0.05, gamma1=200.0, gamma2=100.0, sample_time=T,
                                 rho=(0.5, 0.2, 0.3, 0.05))
-    twin = _native.ObserverTwin(kernels, obs)
+    twin = _native.ObserverTwin(sliding_kernels, obs)
     twin.sync(obs.links)
     assert twin.split
     rng = np.random.default_rng(11)
