@@ -283,7 +283,7 @@ def test_the_compile_says_what_it_builds_and_where_it_caches(monkeypatch, tmp_pa
     lines = capsys.readouterr().err.splitlines()
     assert len(calls) == 1 and path.parent.parent == tmp_path / "native"
     assert len(lines) == 2
-    assert lines[0].startswith("flexarm: compiling the plant step (once, ~2 min: _plant.cpp")
+    assert lines[0].startswith("flexarm: compiling the plant step (once, up to ~2 min: _plant.cpp")
     assert lines[0].endswith(str(path))
     assert "_plant.cpp with g++" in lines[0]
     assert lines[1].startswith("flexarm: plant step compiled in ") and lines[1].endswith(f"cached in {path.parent}")

@@ -264,7 +264,7 @@ def build(source: Path, *, abi: int, what: str, verbose: bool = True) -> Path:
         try:
             cmd = command(source, Path(tmp), where=where)
             if verbose:  # always, terminal or not (scripts, notebooks, CI logs): a 2 min silence looks like a hang
-                _say(f"flexarm: compiling the {what} (once, ~2 min: {source.name} with {Path(cmd[0]).name}) "
+                _say(f"flexarm: compiling the {what} (once, up to ~2 min: {source.name} with {Path(cmd[0]).name}) "
                      f"into {target}")
             start = time.monotonic()
             proc = subprocess.run(cmd, capture_output=True, text=True)
