@@ -193,8 +193,8 @@ class _Tracking(Law):
         self._arm0 = None  # (link_regressor)
 
     def _kernel(self):
-        """The compiled θd kernel (synced with ``self.links``), or None for the Python path; decided at the
-        first sample after each ``reset``."""
+        """The compiled θd kernel (synced with ``self.links``), or None for the Python path; decided (and built)
+        at each ``reset``, or at the first sample of a copy."""
         if not self._twin_decided:
             self._twin_decided = True
             self._twin = None
@@ -317,9 +317,18 @@ class _Tracking(Law):
         return self.links.slotine_li(q1, v1, qr_ddot, qr_dot) + self.Ks * rq - self.K2 * (v1 - qr_dot)
 
     def reset(self, t0, y, ref):
+        """Start a run: the run's state (:meth:`_reset_state`, which subclasses extend), then the decision
+        whether the compiled kernel is used, and its construction, now rather than at the first sample (a
+        twin takes ~3 ms to build on a 7-DOF arm, three periods at 1 kHz; ``native`` and the gains are read
+        here)."""
+        self._reset_state(t0, y, ref)
+        self._twin_decided = False
+        self._kernel()
+
+    def _reset_state(self, t0, y, ref):
+        """The run's state at ``reset`` (the differentiators here)."""
         self.d1 = BackwardDifference(self.T, self.n)
         self.d2 = BackwardDifference(self.T, self.n)
-        self._twin_decided = False  # the next sample decides again whether the compiled kernel is used
 
     def internals(self):
         return self._log
@@ -364,7 +373,7 @@ class FullStateTracking(_Tracking):
     native : bool
         Compute θd, θ̇d, θ̈d and M̂ in the compiled kernel (module docstring; bitwise identical to the Python
         path). True (default): when :func:`flexarm.native.enabled` and the kernel builds (else one warning and
-        the Python path), decided at the first sample after each ``reset``; False: the Python path.
+        the Python path), decided at each ``reset``; False: the Python path.
     """
 
     measures = frozenset({"q1", "v1", "q2", "v2"})
@@ -470,7 +479,7 @@ class ObserverTracking(_Tracking):
         Run each sample (with the observer's update) in the compiled kernel (module docstring; bitwise
         identical to the Python path; the default observer gets the same setting). True (default): when
         :func:`flexarm.native.enabled` and the kernel builds (else one warning and the Python path), decided at
-        the first sample after each ``reset``; False: the Python path.
+        each ``reset``; False: the Python path.
     """
 
     measures = frozenset({"q2", "v2", "a2"})
@@ -520,8 +529,8 @@ class ObserverTracking(_Tracking):
         self.observer = observer
         self._u_held = np.zeros(self.n)
 
-    def reset(self, t0, y, ref):
-        super().reset(t0, y, ref)
+    def _reset_state(self, t0, y, ref):
+        super()._reset_state(t0, y, ref)
         self.observer.reset()
         self._u_held = np.zeros(self.n)  # the torque held before t0, handed to the observer's first update
 
@@ -763,7 +772,7 @@ class AdaptiveObserverTracking(ObserverTracking):
         of (5.5.10)) in the compiled kernel (module docstring; bitwise identical to the Python path; with a
         differentiated estimate, P̂̇ ≠ 0, the Python path; the default observer gets the same setting). True
         (default): when :func:`flexarm.native.enabled` and the kernel builds (else one warning and the Python
-        path), decided at the first sample after each ``reset``, which also fixes the step's constants (Γ, the
+        path), decided at each ``reset``, which also fixes the step's constants (Γ, the
         box, the options) for the run; False: the Python path.
     """
 
@@ -968,8 +977,8 @@ class AdaptiveObserverTracking(ObserverTracking):
         law.reset(0.0, None, None)
         return law
 
-    def reset(self, t0, y, ref):
-        super().reset(t0, y, ref)
+    def _reset_state(self, t0, y, ref):
+        super()._reset_state(t0, y, ref)
         self.P_hat = self.P0.copy()
         self._dP = np.zeros_like(self.P0)
         self._c = self._c0.copy()

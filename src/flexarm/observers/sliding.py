@@ -247,7 +247,8 @@ class SlidingObserver(StateObserver):
         Run ``update`` in the compiled kernel (``flexarm.observers._native``; bitwise identical to the
         Python path). True (default): when :func:`flexarm.native.enabled` (``FLEXARM_NATIVE`` not 0) and
         the kernel builds (else one warning and the Python path); False: always the Python path. Decided at
-        the first ``update`` after each ``reset`` (the attribute ``native`` may be changed in between).
+        each ``reset``, where the kernel is built (the attribute ``native`` may be changed before it), or at the
+        first compiled ``update`` of an observer not reset since its construction or copy.
         Subclasses that override ``rhs``, ``injection`` or ``extra_acceleration`` run the Python path.
     """
 
@@ -372,10 +373,12 @@ class SlidingObserver(StateObserver):
 
     # ------------------------------------------------------------------ protocol
     def reset(self) -> None:
-        """Forget the run: the next ``update`` initialises x̂ from its motor sample (and decides again
-        whether the compiled kernel is used, see ``native``)."""
+        """Forget the run: the next ``update`` initialises x̂ from its motor sample. Whether the compiled kernel
+        is used (see ``native``) is decided again here, and the kernel built now rather than at the first
+        compiled sample (~3 ms on a 7-DOF arm, three periods at 1 kHz)."""
         self._init = False
         self._twin_decided = False
+        self._kernel()
 
     #: the ``extra_acceleration`` methods the compiled kernel reproduces (RobustSlidingObserver adds its own)
     _COMPILED_EXTRAS: ClassVar[set] = set()
