@@ -272,3 +272,22 @@ def test_split_dynamics_equal_pinocchio_on_every_joint_type(sliding_kernels):
             obs.links.set(obs.links.nominal())
             twin.sync(obs.links)
             assert not np.array_equal(twin.rhs(x1, th, x1h, x2h)[1], got[1])
+
+
+@pytest.mark.parametrize("law_name", LAWS)
+def test_reset_builds_the_twins_before_the_first_sample(ch5_moves, sliding_kernels, law_name):
+    """The compiled twins are decided and built at ``reset`` (a twin takes milliseconds to build, periods at 1 kHz),
+    so the first compiled sample does not pay for them; ``native=False`` set before the reset leaves none, and a
+    copy (which drops its twins) decides again at its first compiled sample."""
+    import copy
+
+    plant, ref = ch5_moves["panda"]
+    law = registry.get(law_name).default(plant, sample_time=T, reference=ref)
+    law.reset(0.0, None, ref)
+    assert law._twin_decided and law._twin is not None
+    if hasattr(law, "observer"):
+        assert law.observer._twin_decided and law.observer._twin is not None
+    other = copy.copy(law)
+    assert not other._twin_decided and other._twin is None
+    _set_native(law, False).reset(0.0, None, ref)
+    assert law._twin is None and getattr(getattr(law, "observer", None), "_twin", None) is None
