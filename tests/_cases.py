@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+from flexarm import native
 from flexarm.control import PDGravity
 from flexarm.flexjoint import thesis
 from flexarm.protocols import Law
@@ -58,3 +60,12 @@ class ZeroTorque(Law):
 
     def __call__(self, t, y, ref):
         return np.zeros(self.n)
+
+
+def library_or_skip(bindings, what: str):
+    """The loaded library of a compiled kernel's bindings module (``bindings.library()``), or skip the test where
+    it cannot be built or is disabled (``FLEXARM_NATIVE=0``), naming ``what``."""
+    lib = bindings.library() if native.enabled() else None
+    if lib is None:
+        pytest.skip(f"{what} unavailable (no compiler/headers, or FLEXARM_NATIVE=0)")
+    return lib

@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 import flexarm as fa
+from _cases import library_or_skip
 from flexarm.flexjoint import thesis
 from flexarm.sim import _native
 from flexarm.trajectories import cartesian_square
@@ -52,24 +53,16 @@ def square():
 @pytest.fixture(scope="module")
 def lib():
     """The compiled plant step's library (the test is skipped where it cannot be built or is disabled)."""
-    lib = _native.library() if _native.enabled() else None
-    if lib is None:
-        pytest.skip("native plant step unavailable (no compiler/headers, or FLEXARM_NATIVE=0)")
-    return lib
-
+    return library_or_skip(_native, "native plant step")
 
 
 @pytest.fixture(scope="module")
 def sliding_kernels():
     """The compiled chapter-5 kernels' library (observers and tracking laws; the test is skipped where it cannot
     be built or is disabled)."""
-    from flexarm import native
     from flexarm.observers import _native as _sliding
 
-    lib = _sliding.library() if native.enabled() else None
-    if lib is None:
-        pytest.skip("compiled sliding observer kernels unavailable (no compiler/headers, or FLEXARM_NATIVE=0)")
-    return lib
+    return library_or_skip(_sliding, "compiled sliding observer kernels")
 
 
 @pytest.fixture(scope="module")

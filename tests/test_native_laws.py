@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import flexarm as fa
+from _cases import library_or_skip
 from flexarm.control import _native_laws
 from flexarm.control._common import dot_cols, dot_rows, link_jet, link_regressor, shift, vdot
 from flexarm.control.adaptive import AdaptiveController
@@ -46,10 +47,7 @@ def case(request):
 
 @pytest.fixture(scope="module")
 def lib():
-    lib = _native_laws.library() if fa.native.enabled() else None
-    if lib is None:
-        pytest.skip("native law kernels unavailable (no compiler/headers, or FLEXARM_NATIVE=0)")
-    return lib
+    return library_or_skip(_native_laws, "native law kernels")
 
 
 def _states(plant, ref, count, seed=0):
