@@ -88,7 +88,8 @@ using Model = pinocchio::Model;
 using Data = pinocchio::Data;
 
 // calc(data, Blank, v) where the joint type has it (the visitors are instantiated for every joint type of
-// Pinocchio's collection; the mimic joint has none (nor, through it, the composite joint), and an Arm with such a joint never takes the split path)
+// Pinocchio's collection; the mimic joint has none (nor, through it, the composite joint), and an Arm with
+// such a joint never takes the split path)
 template <typename JM>
 struct has_velocity_calc : std::true_type {};
 template <typename S, int O, template <typename, int> class C>
@@ -592,9 +593,9 @@ extern "C" {
 int fso_abi_version() { return 5; }
 
 // coef: (2m + 1, 6) rows (τ, τ², h00, h10, h01, h11) of the RK4 instants (the Python path's table)
-void* fso_create(const std::int64_t* ints, std::size_t n_ints, const double* reals, std::size_t n_reals, int n, int m, double T, int literal, const double* Ks,
-                 const double* Jm, const double* Dm, const double* Q, const double* L1, const double* G1,
-                 const double* G2, const double* slope, const double* coef) {
+void* fso_create(const std::int64_t* ints, std::size_t n_ints, const double* reals, std::size_t n_reals, int n,
+                 int m, double T, int literal, const double* Ks, const double* Jm, const double* Dm, const double* Q,
+                 const double* L1, const double* G1, const double* G2, const double* slope, const double* coef) {
   try {
     Obs* o = new Obs();
     if (!o->arm.load(ints, n_ints, reals, n_reals, n)) { delete o; return nullptr; }
@@ -649,8 +650,9 @@ int fso_split(void* h) { return static_cast<Obs*>(h)->arm.split ? 1 : 0; }
 
 // ------------------------------------------------------------------------------------- tracking laws
 // columns (r,): the base regressor's columns of Pinocchio's joint torque regressor
-void* fsl_create(const std::int64_t* ints, std::size_t n_ints, const double* reals, std::size_t n_reals, int n, const double* Ks, const double* K1, const double* K2,
-                 const double* consts, int r, const std::int64_t* columns) {
+void* fsl_create(const std::int64_t* ints, std::size_t n_ints, const double* reals, std::size_t n_reals, int n,
+                 const double* Ks, const double* K1, const double* K2, const double* consts, int r,
+                 const std::int64_t* columns) {
   try {
     Links* l = new Links();
     if (!l->arm.load(ints, n_ints, reals, n_reals, n)) { delete l; return nullptr; }
