@@ -226,7 +226,7 @@ def command(source: Path, out: Path, openmp: bool = True, where: Path | None = N
         if not need.exists():
             raise RuntimeError(f"missing header {need} (the Eigen headers come from `pip install cmeel-eigen`)")
     return [cxx, *FLAGS, *(OPENMP if openmp else []), *DEFINES, f"-I{inc}", f"-I{inc / 'eigen3'}", str(source),
-            "-o", str(out), f"-L{lib}", "-lpinocchio_default", "-lboost_serialization", f"-Wl,-rpath,{lib}"]
+            "-o", str(out), f"-L{lib}", "-lpinocchio_default", f"-Wl,-rpath,{lib}"]
 
 
 def build(source: Path, *, abi: int, what: str, verbose: bool = True) -> Path:

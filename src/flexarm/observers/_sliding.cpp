@@ -87,28 +87,44 @@ using pinocchio::JointIndex;
 using Model = pinocchio::Model;
 using Data = pinocchio::Data;
 
-// calc(data, Blank, v) where the joint type has it (the visitors are instantiated for every joint type of
-// Pinocchio's collection; the mimic joint has none (nor, through it, the composite joint), and an Arm with
-// such a joint never takes the split path)
-template <typename JM>
-struct has_velocity_calc : std::true_type {};
-template <typename S, int O, template <typename, int> class C>
-struct has_velocity_calc<pinocchio::JointModelMimicTpl<S, O, C>> : std::false_type {};
-template <typename S, int O, template <typename, int> class C>  // (its Blank calc visits the mimic joint's)
-struct has_velocity_calc<pinocchio::JointModelCompositeTpl<S, O, C>> : std::false_type {};
+// The split steps are run for the joint types whose calc(data, Blank, v) is exactly the velocity part of
+// calc(data, q, v) (1-DOF revolute and prismatic, aligned or not) and instantiated for these eight only, not
+// through Pinocchio's visitor for every type of its collection (that halved the compiler time of this file).
+template <typename... JointModels>
+struct SplitJoints {
+  // whether the joint is of one of the types
+  static bool covers(const pinocchio::JointModel& jmodel) {
+    return ((boost::get<JointModels>(&jmodel.toVariant()) != nullptr) || ...);
+  }
+  // Step::algo(jmodel, jdata, args...) with the joint's own types
+  template <typename Step, typename... Args>
+  static void run(const pinocchio::JointModel& jmodel, pinocchio::JointData& jdata, Args&&... args) {
+    if (!(visit<Step, JointModels>(jmodel, jdata, args...) || ...))
+      throw std::logic_error("flexarm: the split ABA/RNEA reached a joint type it does not cover");
+  }
 
+ private:
+  template <typename Step, typename JM, typename... Args>
+  static bool visit(const pinocchio::JointModel& jmodel, pinocchio::JointData& jdata, Args&... args) {
+    const JM* jm = boost::get<JM>(&jmodel.toVariant());
+    if (jm == nullptr) return false;
+    Step::algo(*jm, boost::get<typename JM::JointDataDerived>(jdata.toVariant()), args...);
+    return true;
+  }
+};
+using Split = SplitJoints<pinocchio::JointModelRX, pinocchio::JointModelRY, pinocchio::JointModelRZ,
+                          pinocchio::JointModelRevoluteUnaligned, pinocchio::JointModelPX, pinocchio::JointModelPY,
+                          pinocchio::JointModelPZ, pinocchio::JointModelPrismaticUnaligned>;
+
+// the velocity-only joint update calc(data, Blank, v)
 template <typename JointModel>
 void velocity_calc(const pinocchio::JointModelBase<JointModel>& jmodel,
                    pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Vec& v) {
-  if constexpr (has_velocity_calc<JointModel>::value)
-    jmodel.derived().calc(jdata.derived(), pinocchio::Blank(), v);
-  else
-    throw std::logic_error("flexarm: the split ABA/RNEA reached a joint without a velocity-only update");
+  jmodel.derived().calc(jdata.derived(), pinocchio::Blank(), v);
 }
 
 // q part of a forward pass: the joint transform and liMi (ABA's and RNEA's first statements)
-struct ConfigStep : pinocchio::fusion::JointUnaryVisitorBase<ConfigStep> {
-  typedef boost::fusion::vector<const Model&, Data&, const Vec&> ArgsType;
+struct ConfigStep {
   template <typename JointModel>
   static void algo(const pinocchio::JointModelBase<JointModel>& jmodel,
                    pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Model& model,
@@ -120,8 +136,7 @@ struct ConfigStep : pinocchio::fusion::JointUnaryVisitorBase<ConfigStep> {
 };
 
 // q part of ABA's backward pass: calc_aba (U, D⁻¹, UD⁻¹, Ia - UD⁻¹Uᵀ) and the parent's articulated inertia
-struct ArticulateStep : pinocchio::fusion::JointUnaryVisitorBase<ArticulateStep> {
-  typedef boost::fusion::vector<const Model&, Data&> ArgsType;
+struct ArticulateStep {
   template <typename JointModel>
   static void algo(const pinocchio::JointModelBase<JointModel>& jmodel,
                    pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Model& model,
@@ -135,8 +150,7 @@ struct ArticulateStep : pinocchio::fusion::JointUnaryVisitorBase<ArticulateStep>
 };
 
 // RneaForwardStep at the stored q: the velocity-only joint update, then Pinocchio's statements
-struct RneaVelocityStep : pinocchio::fusion::JointUnaryVisitorBase<RneaVelocityStep> {
-  typedef boost::fusion::vector<const Model&, Data&, const Vec&, const Vec&> ArgsType;
+struct RneaVelocityStep {
   template <typename JointModel>
   static void algo(const pinocchio::JointModelBase<JointModel>& jmodel,
                    pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Model& model,
@@ -156,8 +170,7 @@ struct RneaVelocityStep : pinocchio::fusion::JointUnaryVisitorBase<RneaVelocityS
 };
 
 // AbaLocalConventionForwardStep1 at the stored q (its Yaba[i] = I_i is in the articulated part)
-struct AbaVelocityStep1 : pinocchio::fusion::JointUnaryVisitorBase<AbaVelocityStep1> {
-  typedef boost::fusion::vector<const Model&, Data&, const Vec&> ArgsType;
+struct AbaVelocityStep1 {
   template <typename JointModel>
   static void algo(const pinocchio::JointModelBase<JointModel>& jmodel,
                    pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Model& model,
@@ -174,8 +187,7 @@ struct AbaVelocityStep1 : pinocchio::fusion::JointUnaryVisitorBase<AbaVelocitySt
 };
 
 // AbaLocalConventionBackwardStep with the articulated inertias and U, D⁻¹ of the stored q
-struct AbaVelocityStep2 : pinocchio::fusion::JointUnaryVisitorBase<AbaVelocityStep2> {
-  typedef boost::fusion::vector<const Model&, Data&> ArgsType;
+struct AbaVelocityStep2 {
   template <typename JointModel>
   static void algo(const pinocchio::JointModelBase<JointModel>& jmodel,
                    pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Model& model,
@@ -193,8 +205,7 @@ struct AbaVelocityStep2 : pinocchio::fusion::JointUnaryVisitorBase<AbaVelocitySt
 };
 
 // AbaLocalConventionForwardStep2 down to ddq (the a and f it sets after are not used here)
-struct AbaVelocityStep3 : pinocchio::fusion::JointUnaryVisitorBase<AbaVelocityStep3> {
-  typedef boost::fusion::vector<const Model&, Data&> ArgsType;
+struct AbaVelocityStep3 {
   template <typename JointModel>
   static void algo(const pinocchio::JointModelBase<JointModel>& jmodel,
                    pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Model& model,
@@ -207,15 +218,6 @@ struct AbaVelocityStep3 : pinocchio::fusion::JointUnaryVisitorBase<AbaVelocitySt
     data.a_gf[i] += jdata.S() * jmodel.jointVelocitySelector(data.ddq);
   }
 };
-
-// the joint types whose calc(data, Blank, v) is exactly the velocity part of calc(data, q, v)
-bool velocity_only_calc(const std::string& name) {
-  static const char* ok[] = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
-                             "JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"};
-  for (const char* k : ok)
-    if (name == k) return true;
-  return false;
-}
 
 // A Pinocchio model of the arm with its own Data, the inertias set from a realised π.
 struct Arm {
@@ -241,7 +243,7 @@ struct Arm {
     for (Vec* b : {&zero, &q, &v, &a, &out, &sq}) b->setZero(n);
     split = true;
     for (JointIndex j = 1; j < (JointIndex)model.njoints; ++j)
-      if (!velocity_only_calc(model.joints[j].shortname()) || model.joints[j].nv() != 1) split = false;
+      if (!Split::covers(model.joints[j])) split = false;
     return true;
   }
 
@@ -258,7 +260,7 @@ struct Arm {
     if (configured && std::memcmp(sq.data(), qq, sizeof(double) * n) == 0) return;
     for (int i = 0; i < n; ++i) sq[i] = qq[i];
     for (JointIndex j = 1; j < (JointIndex)model.njoints; ++j)
-      ConfigStep::run(model.joints[j], sdata.joints[j], ConfigStep::ArgsType(model, sdata, sq));
+      Split::run<ConfigStep>(model.joints[j], sdata.joints[j], model, sdata, sq);
     configured = true;
     articulated = false;
   }
@@ -268,7 +270,7 @@ struct Arm {
     if (articulated) return;
     for (JointIndex j = 1; j < (JointIndex)model.njoints; ++j) sdata.Yaba[j] = model.inertias[j].matrix();
     for (JointIndex j = (JointIndex)model.njoints - 1; j > 0; --j)
-      ArticulateStep::run(model.joints[j], sdata.joints[j], ArticulateStep::ArgsType(model, sdata));
+      Split::run<ArticulateStep>(model.joints[j], sdata.joints[j], model, sdata);
     articulated = true;
   }
 
@@ -278,10 +280,10 @@ struct Arm {
     sdata.v[0].setZero();
     sdata.a_gf[0] = -g;
     for (JointIndex j = 1; j < (JointIndex)model.njoints; ++j)
-      RneaVelocityStep::run(model.joints[j], sdata.joints[j], RneaVelocityStep::ArgsType(model, sdata, v, a));
+      Split::run<RneaVelocityStep>(model.joints[j], sdata.joints[j], model, sdata, v, a);
     typedef pinocchio::impl::RneaBackwardStep<double, 0, pinocchio::JointCollectionDefaultTpl> Pass2;
     for (JointIndex j = (JointIndex)model.njoints - 1; j > 0; --j)
-      Pass2::run(model.joints[j], sdata.joints[j], Pass2::ArgsType(model, sdata));
+      Split::run<Pass2>(model.joints[j], sdata.joints[j], model, sdata);
     sdata.tau.array() += model.armature.array() * a.array();
   }
 
@@ -324,11 +326,11 @@ struct Arm {
       sdata.f[0].setZero();
       sdata.u = a;
       for (JointIndex j = 1; j < (JointIndex)model.njoints; ++j)
-        AbaVelocityStep1::run(model.joints[j], sdata.joints[j], AbaVelocityStep1::ArgsType(model, sdata, v));
+        Split::run<AbaVelocityStep1>(model.joints[j], sdata.joints[j], model, sdata, v);
       for (JointIndex j = (JointIndex)model.njoints - 1; j > 0; --j)
-        AbaVelocityStep2::run(model.joints[j], sdata.joints[j], AbaVelocityStep2::ArgsType(model, sdata));
+        Split::run<AbaVelocityStep2>(model.joints[j], sdata.joints[j], model, sdata);
       for (JointIndex j = 1; j < (JointIndex)model.njoints; ++j)
-        AbaVelocityStep3::run(model.joints[j], sdata.joints[j], AbaVelocityStep3::ArgsType(model, sdata));
+        Split::run<AbaVelocityStep3>(model.joints[j], sdata.joints[j], model, sdata);
       for (int i = 0; i < n; ++i) res[i] = sdata.ddq[i];
       return;
     }
