@@ -286,12 +286,16 @@ def test_missing_and_ragged_arrays_are_config_errors(edit, message, short_result
         Result.load(_write(tmp_path / "bad.npz", _resigned(members) if "__header__.npy" in members else members))
 
 
-def test_a_zip_bomb_is_refused_before_inflating(short_result, tmp_path):
-    """A 1.6 GB array of zeros deflates to about 1.6 MB: refused from the sizes the archive declares,
-    before anything is inflated (bounded in time and memory)."""
+def test_a_zip_bomb_is_refused_before_inflating(short_result, tmp_path, monkeypatch):
+    """An array of zeros 1.6x the default limit deflates to a thousandth of it: refused from the sizes the
+    archive declares, before anything is inflated (bounded in time and memory). The default limit is lowered
+    to 100 MB for the test (deflating a 1.6 GB bomb took 13 s of the suite); the path is the default one."""
+    import flexarm.sim.result as result_module
+
+    monkeypatch.setattr(result_module, "MAX_RESULT_BYTES", 100_000_000)
     members = _members(short_result.save(tmp_path / "r.npz"))
     bomb = tmp_path / "bomb.npz"
-    size = 1_600_000_000
+    size = 160_000_000
     with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as zf:
         for name, data in members.items():
             zf.writestr(name, data)
@@ -303,7 +307,7 @@ def test_a_zip_bomb_is_refused_before_inflating(short_result, tmp_path):
             chunk = bytes(2**24)
             for _ in range(size // len(chunk)):
                 fh.write(chunk)
-    assert bomb.stat().st_size < 3e6
+    assert bomb.stat().st_size < size / 500
     t0 = time.monotonic()
     with pytest.raises(ConfigError, match=r"declares \d+ bytes uncompressed, more than max_bytes"):
         Result.load(bomb)
