@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from flexarm.control import registry
+from flexarm.errors import ConfigError
 from flexarm.observers import RobustSlidingObserver, SlidingObserver, _native
 from flexarm.sim import LowPass, simulate
 from flexarm.sim.loop import measurement
@@ -291,3 +292,43 @@ def test_reset_builds_the_twins_before_the_first_sample(ch5_moves, sliding_kerne
     assert not other._twin_decided and other._twin is None
     _set_native(law, False).reset(0.0, None, ref)
     assert law._twin is None and getattr(getattr(law, "observer", None), "_twin", None) is None
+
+
+@pytest.mark.parametrize(("law_name", "fault"), [("tracking_observer", "sensor"), ("tracking_adaptive", "sensor"),
+                                                 ("tracking_adaptive", "step")])
+def test_a_non_finite_sample_ends_as_on_the_python_path(ch5_moves, sliding_kernels, law_name, fault):
+    """A compiled sample does not check its inputs: on a non-finite torque it keeps nothing of the sample and runs
+    it again on the Python path (Pinocchio's own calls). The compiled law then ends as the Python law does: the
+    same error (type and message) at the same sample where the Python path names a non-finite input, else the
+    same torques, NaN included (the loop's divergence check stops the run). Faults: a NaN motor acceleration at
+    sample 60 (a sensor glitch; the observer law returns NaN, the adaptive law's Pinocchio call names q), and for
+    the adaptive law a step gain Γ × 1e308 with the clip box opened (P̂ overflows within a few samples)."""
+    plant, ref = ch5_moves["scara2"]
+    res = simulate(plant, _set_native(registry.get(law_name).default(plant, sample_time=T, reference=ref), False),
+                   ref, sample_time=T, duration=0.1)
+    ys = [measurement(k * T, {s: res.y[s][k] for s in ("q2", "v2", "a2")}, "replay") for k in range(len(res.t))]
+    if fault == "sensor":
+        ys[60] = measurement(60 * T, {"q2": res.y["q2"][60], "v2": res.y["v2"][60], "a2": np.full(plant.n, np.nan)},
+                             "replay")
+    ends = []
+    for flag in (True, False):
+        law = _set_native(registry.get(law_name).default(plant, sample_time=T, reference=ref), flag)
+        if fault == "step":
+            law.gamma = law.gamma * 1e308
+            law._c_lo, law._c_hi = np.full_like(law._c_lo, -np.inf), np.full_like(law._c_hi, np.inf)
+        law.reset(0.0, ys[0], ref(0.0))
+        assert (law._twin is not None) == flag
+        us, error = [], None
+        try:
+            for k, y in enumerate(ys):
+                us.append(law(k * T, y, ref(k * T)))
+        except ConfigError as exc:
+            error = (k, type(exc), str(exc))
+        ends.append((np.array(us), error))
+    (u_c, err_c), (u_py, err_py) = ends
+    assert err_c == err_py
+    assert np.array_equal(u_c, u_py, equal_nan=True)
+    if law_name == "tracking_adaptive":
+        assert err_py is not None and "must be finite" in err_py[2] and (err_py[0] == 60 or fault == "step")
+    else:
+        assert err_py is None and np.isnan(u_py[60]).all() and np.isfinite(u_py[:60]).all()

@@ -74,6 +74,7 @@ from flexarm.control._common import (
     check_sample_time,
     dot_cols,
     dot_rows,
+    finite_sum,
     gain,
 )
 from flexarm.control.tracking_design import tracking_design
@@ -551,7 +552,23 @@ class ObserverTracking(_Tracking):
             obs_twin = obs._kernel()
             twin = self._kernel() if obs_twin is not None else None
             if twin is not None:  # the observer's update and the whole sample below, compiled
-                return self._compiled_sample(obs, obs_twin, twin, y, ref)
+                u = self._compiled_sample(obs, obs_twin, twin, y, ref)
+                if u is not None:
+                    return u
+                # a non-finite torque: the sample again on the Python path (Pinocchio's own calls), which names
+                # the non-finite input, or returns the same torque (a compiled step does not check its inputs)
+                saved = self._twin, obs._twin
+                self._twin = obs._twin = None  # (hidden for this sample; both stay decided)
+                try:
+                    return self._python_sample(t, y, ref)
+                finally:
+                    self._twin, obs._twin = saved
+        return self._python_sample(t, y, ref)
+
+    def _python_sample(self, t, y, ref):
+        """``__call__`` with the observer's update and θd's derivatives each one call (compiled when their twins
+        are in use, Pinocchio's from Python when not)."""
+        obs = self.observer
         est = obs.update(t, y, self._u_held)  # data up to t_k, the torque held over [t_{k-1}, t_k)
         x1h, x2h = est.q1, est.v1
         P, dP = self._parameters()
@@ -579,14 +596,19 @@ class ObserverTracking(_Tracking):
 
     def _compiled_sample(self, obs, obs_twin, twin, y, ref):
         """``__call__`` after the observer's first sample, in one compiled call (the same arithmetic; the
-        observer twin was synced before ``_parameters``, as ``obs.update`` runs before it on the Python path)."""
+        observer twin was synced before ``_parameters``, as ``obs.update`` runs before it on the Python path);
+        None, with nothing of the sample kept, when the torque is not finite."""
         if self.adaptive:
             self._parameters()  # (sets self.links to P̂)
             twin.sync(self.links)
         obs.u_prev = np.array(self._u_held, dtype=float)
+        zi = obs._zi  # (the torque filter's state before this sample, for a redo)
         tau_s = obs._filtered_spring_torque(y)
         prev, x1h, x2h, q1c, count, zeta, u, th, ek, s, w, V, Y = twin.observer_law(
             obs_twin, obs._prev, y.q2, y.v2, y.a2, obs.u_prev, tau_s, obs.x1_hat, obs.x2_hat, ref, self.adaptive)
+        if not finite_sum(u):  # nothing of this sample kept: the Python path redoes it
+            obs._zi = zi
+            return None
         obs._prev, obs.x1_hat, obs.x2_hat, obs.q1c = prev, x1h, x2h, q1c
         obs.evaluations += count
         if obs_twin.robust:
@@ -1057,9 +1079,14 @@ class AdaptiveObserverTracking(ObserverTracking):
             twin.push(self.links)
             handover = (self._c, self.P_hat)
         obs.u_prev = np.array(self._u_held, dtype=float)
+        zi = obs._zi
         tau_s = obs._filtered_spring_torque(y)
         prev, x1h, x2h, q1c, count, zeta, u, th, ek, _, _, V, c, P, dc, dP, status = twin.adaptive_law(
             obs_twin, obs._prev, y.q2, y.v2, y.a2, obs.u_prev, tau_s, obs.x1_hat, obs.x2_hat, ref, handover)
+        if not finite_sum(u):  # (as ObserverTracking._compiled_sample; the twin's P̂ pushed again next time)
+            obs._zi = zi
+            self._twin_estimate = None
+            return None
         obs._prev, obs.x1_hat, obs.x2_hat, obs.q1c = prev, x1h, x2h, q1c
         obs.evaluations += count
         if obs_twin.robust:
