@@ -3,10 +3,11 @@
 Run: ``python benchmarks/bench_laws.py [--rounds R] [--duration S] [--check]``.
 
 For each arm (scara2 of the thesis; the panda with catalogue-sized drives, ``with_drives``) and each
-registered law that has a default construction (``registry.get(name).default(model, sample_time=T,
-reference=ref)``, the construction the CLI and ``checked_law`` start from, here without the pre-run
-check: only the cost is measured), one closed-loop run of ``--duration`` s at T = 1 ms with ideal
-sensors records the measurements the law sees; the law is then replayed on those measurements and
+registered law that has a default construction, the law the CLI runs: ``checked_law`` (the default
+construction checked before the run, retuned to a lower bandwidth where the sampled-data check fails; the
+status column says ``retuned``), rebuilt for each replay as ``registry.get(name).default(model,
+sample_time=T, reference=ref, bandwidth=<the accepted one>)``. One closed-loop run of ``--duration`` s at
+T = 1 ms with ideal sensors records the measurements the law sees; the law is then replayed on those measurements and
 the run's reference samples ``--rounds`` times from a fresh construction (reset first, as the loop
 does), and the median per-sample cost is reported [µs]. A law that diverges in the recording run is
 replayed on the samples before the divergence (the status column says so).
@@ -35,6 +36,7 @@ import warnings
 import numpy as np
 
 import flexarm as fa
+from flexarm.analysis import checked_law
 from flexarm.control import registry
 from flexarm.flexjoint import thesis, with_drives
 from flexarm.signals import ReferenceSample
@@ -102,11 +104,15 @@ def main(argv=None) -> list[dict]:
             if not spec.has_default:
                 continue
 
-            def make_law(spec=spec, plant=plant, ref=ref):
-                return spec.default(plant, sample_time=T, reference=ref)
-
             try:
+                _, report = checked_law(spec.name, plant, sample_time=T, reference=ref)
+
+                def make_law(spec=spec, plant=plant, ref=ref, bandwidth=report.bandwidth):
+                    return spec.default(plant, sample_time=T, reference=ref, bandwidth=bandwidth)
+
                 meas, refs, status = recorded(plant, make_law, ref, args.duration)
+                if report.retuned:
+                    status = f"{status}, retuned"
             except Exception as exc:  # a default that cannot be built or run here: shown, not hidden
                 print(f"{label:8s} {spec.name:22s} {spec.family:8s} {'-':>8s} {'':>17s} {GOAL_US[label]:6.0f}  "
                       f"{type(exc).__name__}: {str(exc)[:60]}")
