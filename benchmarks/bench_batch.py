@@ -9,6 +9,10 @@ sequential runs, of the batch on one thread and on two OpenMP threads (OMP_WAIT_
 flexarm's default, and ACTIVE, measured in a child process since libgomp reads it once at load), the
 speed-ups, and the largest state difference between the batch and the sequential runs (0: same bits).
 
+Then Python laws in lockstep (:func:`python_laws`): the panda case with a motor PD that has no compiled kernel,
+one law call per rollout and sample against one ``batched`` call per sample for all (the
+:mod:`flexarm.protocols` hook), beside the sequential runs; the same bits every way (|Δx| column).
+
 Then the goal-3 table (:func:`goal3`, also what ``bench_perf.py --check`` uses): the panda case only,
 ``simulate_batch`` on 2 threads, B sequential ``simulate`` calls and native ``mujoco.rollout`` of the same
 B plants on 2 threads (one MjData per thread; PD + gravity in the actuators, ``bench_perf.NativeAnchor``),
@@ -29,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from flexarm.control import PDGravity
+from flexarm.control import MotorPD, PDGravity
 from flexarm.flexjoint import thesis
 from flexarm.scenarios.baselines import flexible_panda
 from flexarm.sim import simulate, simulate_batch
@@ -202,6 +206,57 @@ def print_goal3(g: dict) -> None:
     print("goal 3: " + "; ".join(f"{text} {'ok' if ok else 'BELOW'}" for text, ok in g["verdicts"]))
 
 
+class PythonPD(MotorPD):
+    """Motor PD run in Python (no compiled kernel): its inherited ``batched`` hook serves the lockstep loop."""
+
+    def compiled(self):
+        return None
+
+
+class OneByOne(PythonPD):
+    """The same law called once per rollout (its own ``__call__``, so the inherited ``batched`` is not used)."""
+
+    def __call__(self, t, y, ref):
+        return MotorPD.__call__(self, t, y, ref)
+
+
+def python_laws(rollouts: int, rounds: int, threads: int = 2) -> dict:
+    """Best-of-``rounds`` walls [s] of the panda case with a Python motor PD: sequential ``simulate`` calls,
+    ``simulate_batch`` with one law call per rollout and sample, and with one ``batched`` call per sample
+    (the plant steps on ``threads`` OpenMP threads, the laws in Python on one; rounds interleaved), and the
+    largest state difference to the sequential runs."""
+    panda, q0 = flexible_panda()
+    ref = rest_to_rest(q0, q0 + np.array([0.5, 0.3, -0.4, 0.4, 0.5, -0.3, 0.6]), 1.5, order=7)
+    plants = rollout_plants(panda, rollouts)
+    kp, kv = 400.0 / panda.gear_ratio, 60.0 / panda.gear_ratio  # (MotorPD's gains are motor side: G K at the link)
+    simulate(plants[0], PythonPD(plants[0], kp, kv), ref, sample_time=T, duration=0.01)
+    paths = {"seq": lambda: [simulate(p, OneByOne(p, kp, kv), ref, sample_time=T) for p in plants],
+             "one_by_one": lambda: simulate_batch(plants, [OneByOne(p, kp, kv) for p in plants], ref, sample_time=T,
+                                                        threads=threads),
+             "batched": lambda: simulate_batch(plants, [PythonPD(p, kp, kv) for p in plants], ref, sample_time=T,
+                                              threads=threads)}
+    walls = {name: [] for name in paths}
+    out = {}
+    for _ in range(rounds):
+        for name, fn in paths.items():
+            start = time.perf_counter()
+            out[name] = fn()
+            walls[name].append(time.perf_counter() - start)
+    dx = max(float(np.abs(a.x - b.x).max()) for name in ("one_by_one", "batched")
+             for a, b in zip(out[name], out["seq"], strict=True))
+    return {"rollouts": rollouts, "threads": threads, "sim_t": float(ref.duration), "dx": dx,
+            **{k: min(v) for k, v in walls.items()}}
+
+
+def print_python_laws(r: dict) -> None:
+    work = r["rollouts"] * r["sim_t"]
+    print(f"\nPython motor PD (no compiled kernel), panda, {r['rollouts']} rollouts, {r['threads']} threads, "
+          f"best of the rounds: rollouts x simulated s per wall s (speed-up over sequential)")
+    one, batched = column(work, r["seq"], r["one_by_one"], 16), column(work, r["seq"], r["batched"], 16)
+    print(f"  sequential {work / r['seq']:.1f}   lockstep, a call per rollout {one}   lockstep, one batched call "
+          f"{batched}   |Δx| {r['dx']:.1e}")
+
+
 def main(argv=None) -> list[dict]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rollouts", type=int, default=64)
@@ -225,6 +280,7 @@ def main(argv=None) -> list[dict]:
         print(f"{r['name']:14s} {work / seq:10.1f} {column(work, seq, r['batch1'], 16)} "
               f"{column(work, seq, r['batch2'], 16)} {column(work, seq, a.get('batch2'), 17)} "
               f"{max(r['dx1'], r['dx2']):14.1e}")
+    print_python_laws(python_laws(args.rollouts, args.rounds))
     if not args.no_goal3:
         print_goal3(goal3(args.rollouts, args.rounds))
     return rows

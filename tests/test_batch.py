@@ -2,7 +2,8 @@
 
 Bit-for-bit equality with the sequential runs (different plants, a law that logs internals, a law that
 reads the computed motor acceleration), a diverging rollout that stops alone with the report simulate
-would give, threads = 2 equal to threads = 1, the fallback without the compiled step, bad inputs.
+would give, threads = 2 equal to threads = 1, the fallback without the compiled step, bad inputs; laws
+with the ``batched`` hook called once per sample for all rollouts (same bits), and where the hook is not used.
 No timings here (benchmarks/bench_perf.py --batch measures 64 rollouts against 64 sequential runs).
 """
 
@@ -12,9 +13,10 @@ import numpy as np
 import pytest
 
 from _cases import BlowsAt
-from flexarm.control import PDGravity
+from flexarm.control import MotorPD, PDGravity
 from flexarm.errors import ConfigError
 from flexarm.flexjoint import thesis
+from flexarm.protocols import Law
 from flexarm.scenarios.baselines import flexible_panda
 from flexarm.sim import simulate, simulate_batch
 from flexarm.trajectories import cartesian_square, rest_to_rest
@@ -122,3 +124,122 @@ def test_batch_bad_input():
         simulate_batch(scara, [law], ref, x0=np.zeros((2, 8)))
     with pytest.raises(ConfigError, match="x0 must be a finite state"):
         simulate_batch(scara, [law], ref, x0=np.full((1, 8), np.nan))
+
+
+class PI(Law):
+    """A stateful user law with its own ``batched``: motor PI + D (an integral state) that reads q̈2c."""
+
+    measures = frozenset({"q2", "v2", "a2"})
+    batched_calls = 0
+
+    def __init__(self, kp, ki, kv):  # (per joint of a 2-joint arm)
+        self.kp, self.ki, self.kv = (np.broadcast_to(np.asarray(g, dtype=float), (2,)).copy() for g in (kp, ki, kv))
+
+    def reset(self, t0, y, ref):
+        self.z = np.zeros(self.kp.shape)
+
+    def __call__(self, t, y, ref):
+        e = ref.q - y.q2
+        self.z = self.z + 1e-3 * e
+        return ((self.kp * e + self.ki * self.z) + self.kv * (ref.dq - y.v2)) - 1e-4 * y.a2
+
+    def memory(self):
+        return self.z.copy()
+
+    def set_memory(self, z):
+        self.z = np.array(z, dtype=float)
+
+    @staticmethod
+    def batched(laws, t, y, ref):
+        PI.batched_calls += 1
+        e = ref.q - y.q2
+        z = np.stack([law.z for law in laws]) + 1e-3 * e
+        for law, row in zip(laws, z, strict=True):
+            law.z = row.copy()
+        kp, ki, kv = (np.stack([getattr(law, g) for law in laws]) for g in ("kp", "ki", "kv"))
+        return ((kp * e + ki * z) + kv * (ref.dq - y.v2)) - 1e-4 * y.a2
+
+
+class OffsetPD(MotorPD):
+    """A subclass that changes ``__call__`` and inherits MotorPD.batched: it must run one call per rollout."""
+
+    def __call__(self, t, y, ref):
+        return super().__call__(t, y, ref) + 0.01
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_law_with_batched_runs_once_per_sample_for_all_and_equals_the_sequential_runs(lib, threads):
+    """The lockstep loop calls the laws' ``batched`` hook once per sample from the second sample on (stacked
+    read-only measurements, a2 included; the laws' memories moved by it), bit for bit the sequential runs,
+    with one rollout diverging (it leaves the stack, the others go on)."""
+    plants, _, ref = _scara_rollouts()
+    G = plants[0].gear_ratio
+    gains = [(60.0 * G, 5.0 * G, 1.5 * G), (80.0 * G, 2.0 * G, 2.0 * G), (50.0 * G, 0.0, 1.0 * G),
+             (70.0 * G, 8.0 * G, 1.8 * G), (-4000.0 * G, 0.0, 0.0)]  # the last one pushes the arm away
+    PI.batched_calls = 0
+    batch = simulate_batch(plants, [PI(*g) for g in gains], ref, duration=0.3, sample_time=1e-3, threads=threads)
+    N = len(batch[0].t)
+    assert PI.batched_calls == N - 1
+    for p, g, got in zip(plants, gains, batch, strict=True):
+        _same(got, simulate(p, PI(*g), ref, duration=0.3, sample_time=1e-3, on_divergence="return"))
+    assert [r.status for r in batch] == ["ok"] * 4 + ["diverged"]
+    assert len(batch[-1].t) < N
+
+
+def test_batched_is_used_only_where_it_matches_the_call(lib):
+    """MotorPD.batched runs MotorPD laws (a subclass that keeps ``__call__`` included); a subclass that changes
+    ``__call__`` runs one call per rollout (its own torques, not the inherited batched's); a law that logs,
+    mixed classes or different ``measures`` get no batched call."""
+    from flexarm.protocols import batched_law
+
+    scara = thesis.scara2()
+
+    class Same(MotorPD):
+        pass
+
+    assert batched_law([MotorPD(scara, 100.0, 2.0), MotorPD(scara, 50.0, 1.0)]) is MotorPD.batched
+    assert batched_law([Same(scara, 100.0, 2.0)]) is MotorPD.batched
+    assert batched_law([OffsetPD(scara, 100.0, 2.0)]) is None
+    assert batched_law([MotorPD(scara, 100.0, 2.0), Same(scara, 100.0, 2.0)]) is None
+    logged = PI(1.0, 0.0, 0.0)
+    logged.internals = lambda: {"z": logged.z}  # (an instance override does not count: the class decides)
+    assert batched_law([logged]) is PI.batched
+
+    class LoggedPI(PI):
+        def internals(self):
+            return {"z": self.z}
+
+        __call__ = PI.__call__
+        batched = PI.batched
+
+    assert batched_law([LoggedPI(1.0, 0.0, 0.0)]) is None
+    ref = cartesian_square()
+    batch = simulate_batch(scara, [OffsetPD(scara, 100.0, 2.0), OffsetPD(scara, 80.0, 2.0)], ref, duration=0.1,
+                           sample_time=1e-3)
+    for got, kp in zip(batch, (100.0, 80.0), strict=True):
+        _same(got, simulate(scara, OffsetPD(scara, kp, 2.0), ref, duration=0.1, sample_time=1e-3))
+
+
+def test_batched_sees_read_only_signals_and_a_wrong_shape_is_an_error(lib):
+    scara = thesis.scara2()
+    ref = cartesian_square()
+
+    class Vandal(PI):
+        @staticmethod
+        def batched(laws, t, y, ref):
+            y.q2[:] = 0.0
+            return np.zeros((len(laws), 2))
+
+        __call__ = PI.__call__
+
+    class Short(PI):
+        @staticmethod
+        def batched(laws, t, y, ref):
+            return np.zeros(2)
+
+        __call__ = PI.__call__
+
+    with pytest.raises(ValueError, match="read-only"):
+        simulate_batch(scara, [Vandal(1.0, 0.0, 0.1) for _ in range(2)], ref, duration=0.05, sample_time=1e-3)
+    with pytest.raises(ConfigError, match=r"Short.*batched returned u of shape \(2,\), expected \(2, 2\)"):
+        simulate_batch(scara, [Short(1.0, 0.0, 0.1) for _ in range(2)], ref, duration=0.05, sample_time=1e-3)

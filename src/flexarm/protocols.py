@@ -50,6 +50,16 @@ Optional hooks (defaults in :class:`Law` / :class:`StateObserver`)
     sensors, no observer and no saturation a whole rollout is then one C call. The Python ``__call__``
     stays the definition; the kernel computes the same operations in the same order, bit for bit
     (tested). Default None (the law runs in Python).
+``batched(laws, t, y, ref) -> (B, n)`` (law class, a staticmethod)
+    The law over B rollouts at once, for :func:`flexarm.sim.simulate_batch`'s lockstep loop (laws without a
+    compiled kernel): ``laws`` the B laws (all of this class, declaring the same ``measures``), ``y`` one
+    :class:`~flexarm.signals.Measurement` whose signals are read-only (B, n) arrays (row b: rollout b),
+    ``ref`` the shared ReferenceSample. Row b of the result must equal ``laws[b](t, y_b, ref)`` bit for bit
+    (elementwise arithmetic on stacked rows gives the same bits; a row-wise sum must keep its order) and
+    leave each law's memory as that call would. Used from the second sample on (the first resets each law and
+    calls it), only where the class that defines ``batched`` also defines ``__call__`` (a subclass that
+    changes ``__call__`` runs one call per rollout) and the law logs nothing (:func:`batched_law`).
+    Default None.
 """
 
 from __future__ import annotations
@@ -147,6 +157,10 @@ class Law:
         """The law as a compiled kernel of the simulator, or None (run in Python)."""
         return None
 
+    #: ``batched(laws, t, y, ref) -> (B, n)``, a staticmethod: the law over B rollouts at once (module
+    #: docstring); None: one call per rollout.
+    batched = None
+
 
 class StateObserver:
     """Base class of state observers: a user observer needs ``measures`` and ``update``; ``reset`` and the
@@ -179,3 +193,26 @@ def logs_internals(controller) -> bool:
     """Whether a law logs anything: it defines ``internals`` other than :meth:`Law.internals`."""
     method = getattr(type(controller), "internals", None)
     return method is not None and method is not Law.internals
+
+
+def _owner(cls: type, name: str) -> type | None:
+    """The class of ``cls``'s MRO that defines ``name``."""
+    return next((k for k in cls.__mro__ if name in k.__dict__), None)
+
+
+def batched_law(controllers):
+    """The ``batched`` hook (module docstring) that may run all of ``controllers`` at once, or None: every law
+    of one class, which defines ``batched`` where it defines ``__call__`` (an inherited ``batched`` may not
+    match a subclass's ``__call__``), declaring the same ``measures`` and logging nothing (internals are
+    recorded per rollout and sample)."""
+    controllers = list(controllers)
+    if not controllers:
+        return None
+    cls = type(controllers[0])
+    if any(type(c) is not cls for c in controllers) or getattr(cls, "batched", None) is None:
+        return None
+    if _owner(cls, "batched") is not _owner(cls, "__call__") or logs_internals(controllers[0]):
+        return None
+    if len({frozenset(c.measures) for c in controllers}) != 1:
+        return None
+    return cls.batched

@@ -67,6 +67,20 @@ class MotorPD(Law):
     def __call__(self, t, y, ref):
         return self.kp_link * (ref.q - y.q2) + self.kv_link * (ref.dq - y.v2)
 
+    @staticmethod
+    def batched(laws, t, y, ref) -> np.ndarray:
+        """B motor PD laws at once (:func:`flexarm.sim.simulate_batch`'s lockstep loop): ``y.q2``, ``y.v2``
+        (B, n) [rad, rad/s], the gains stacked; row b is ``laws[b](t, y_b, ref)`` bit for bit (elementwise).
+
+        Returns
+        -------
+        (B, n) ndarray
+            Motor torques [N m].
+        """
+        kp = np.stack([law.kp_link for law in laws])
+        kv = np.stack([law.kv_link for law in laws])
+        return kp * (ref.q - y.q2) + kv * (ref.dq - y.v2)
+
     def compiled(self) -> CompiledLaw | None:
         """The simulator's ``motor_pd`` kernel with g1 = G K_p, g2 = G K_v (None for a subclass, which may
         change ``__call__``)."""

@@ -9,7 +9,9 @@ Two ways, chosen once per batch:
   (a thread on a loaded core simply takes fewer): no barrier per sample;
 * otherwise in lockstep: the B rollouts share one ReferenceSample per sample, and after the B kernels
   have each taken their sample (:meth:`flexarm.sim.kernel.Kernel.sample`: measurement, Python law) one C
-  call (``fj_advance_batch``) steps all B compiled plants over the threads.
+  call (``fj_advance_batch``) steps all B compiled plants over the threads. Laws whose class offers the
+  ``batched`` hook (:mod:`flexarm.protocols`; :class:`~flexarm.control.MotorPD` does) are called once per
+  sample for all B rollouts, on their stacked measurements, instead of B times.
 
 Each rollout's arithmetic is exactly that of ``simulate`` (tested bit for bit).
 """
@@ -22,12 +24,13 @@ import time
 import numpy as np
 
 from flexarm.errors import ConfigError
-from flexarm.signals import ReferenceSample
+from flexarm.protocols import batched_law
+from flexarm.signals import Measurement, ReferenceSample
 from flexarm.sim._native import library, release
 from flexarm.sim.kernel import CHUNK, Kernel, sample_grid
-from flexarm.sim.loop import ClosedLoop
+from flexarm.sim.loop import ClosedLoop, as_torque
 from flexarm.sim.runner import simulate
-from flexarm.sim.sensors import Sensors
+from flexarm.sim.sensors import Sensors, computed_acceleration
 
 
 def simulate_batch(plants, controllers, reference, *, duration: float | None = None, sample_time: float = 0.002,
@@ -104,8 +107,10 @@ def simulate_batch(plants, controllers, reference, *, duration: float | None = N
     if all(kernel.compiled is not None for kernel in kernels):
         done, status, failure = _parallel(lib, kernels, int(threads))
     else:
+        batched = batched_law(controllers) if all(kernel.sample == kernel._sample_direct for kernel in kernels) \
+            else None
         for i in range(0, B, int(group)):
-            part = _lockstep(lib, kernels[i:i + group], grid.rows(), int(threads))
+            part = _lockstep(lib, kernels[i:i + group], grid.rows(), int(threads), batched)
             for acc, got in zip((done, status, failure), part, strict=True):
                 acc.extend(got)
     results = []
@@ -147,10 +152,11 @@ def _parallel(lib, kernels, threads: int):
     return done, status, failure
 
 
-def _lockstep(lib, kernels, ref_rows, threads: int):
-    """The batched loop: per sample every running kernel's :meth:`~flexarm.sim.kernel.Kernel.sample`, then one
-    ``fj_advance_batch`` call for all (the plants bound to the kernels' buffers); returns per rollout
-    (samples done, status, failure) as :meth:`~flexarm.sim.kernel.Kernel.run`."""
+def _lockstep(lib, kernels, ref_rows, threads: int, batched=None):
+    """The batched loop: per sample every running kernel's :meth:`~flexarm.sim.kernel.Kernel.sample` (with
+    ``batched``, the laws' :func:`~flexarm.protocols.batched_law` hook, one call for all from the second sample
+    on: :func:`_batched_sample`), then one ``fj_advance_batch`` call for all (the plants bound to the kernels'
+    buffers); returns per rollout (samples done, status, failure) as :meth:`~flexarm.sim.kernel.Kernel.run`."""
     B, N = len(kernels), kernels[0].grid.N
     done, status, failure = [N] * B, ["ok"] * B, [None] * B
     active = list(range(B))
@@ -161,8 +167,11 @@ def _lockstep(lib, kernels, ref_rows, threads: int):
     try:
         for k, row in enumerate(ref_rows):
             r = new_sample(ReferenceSample, row)
-            for b in active:
-                kernels[b].sample(k, r)
+            if batched is not None and k > 0:
+                _batched_sample(batched, [kernels[b] for b in active], k, r)
+            else:
+                for b in active:
+                    kernels[b].sample(k, r)
             lib.fj_advance_batch(handles, len(active), k, codes.ctypes.data, threads)
             if np.any(codes[:len(active)] != -1):
                 keep = []
@@ -180,3 +189,32 @@ def _lockstep(lib, kernels, ref_rows, threads: int):
         for b in active:
             done[b], status[b] = max(k, 0), "interrupted"
     return done, status, failure
+
+
+def _batched_sample(batched, kernels, k: int, r) -> None:
+    """Sample k (> 0) of the running ``kernels`` (ideal sensors, no observer, no saturation) with one call of
+    the laws' ``batched`` hook: the declared signals of the B state rows stacked into read-only (B, n) arrays
+    (a2 the backward difference of v2, as :meth:`~flexarm.sim.kernel.Kernel.ideal_a2` row by row), the
+    torques (B, n) written into each kernel's U[k]. ConfigError naming the law for a result of another
+    shape."""
+    loop = kernels[0].loop
+    n, B = loop.n, len(kernels)
+    X = np.stack([kernel.X[k] for kernel in kernels])
+    X.flags.writeable = False
+    cols = {"q1": X[:, :n], "v1": X[:, n:2 * n], "q2": X[:, 2 * n:3 * n], "v2": X[:, 3 * n:]}
+    y = {}
+    for sig in loop._ctl_keys:
+        if sig == "a2":
+            a2 = computed_acceleration(cols["v2"], np.stack([kernel.X[k - 1, 3 * n:] for kernel in kernels]),
+                                       loop.T)
+            a2.flags.writeable = False
+            y[sig] = a2
+        else:
+            y[sig] = cols[sig]
+    t = r[0]
+    u = as_torque(batched([kernel.loop.controller for kernel in kernels], t, Measurement(t, y, loop.ctl_name), r),
+                  loop.ctl_name)
+    if u.shape != (B, n):
+        raise ConfigError(f"{loop.ctl_name}.batched returned u of shape {u.shape}, expected ({B}, {n})")
+    for kernel, row in zip(kernels, u, strict=True):
+        kernel.U[k] = row
