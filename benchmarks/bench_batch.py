@@ -15,7 +15,7 @@ one law call per rollout and sample against one ``batched`` call per sample for 
 
 Then the goal-3 table (:func:`goal3`, also what ``bench_perf.py --check`` uses): the panda case only,
 ``simulate_batch`` on 2 threads, B sequential ``simulate`` calls and native ``mujoco.rollout`` of the same
-B plants on 2 threads (one MjData per thread; PD + gravity in the actuators, ``bench_perf.NativeAnchor``),
+B plants on 2 threads (one MjData per thread; PD + gravity in the actuators, ``mujoco_anchor.NativeAnchor``),
 the rounds of the three interleaved, median [min-max]; then the same with another process holding one core
 (a Python busy loop), batch/sequential and batch/MuJoCo for both.
 """
@@ -125,7 +125,7 @@ def busy_core():
 def goal3(rollouts: int = 64, rounds: int = 3, threads: int = 2) -> dict:
     """Goal 3 of the performance issue on the panda PD + gravity move (B rollouts, plants spread ±20 %):
     ``simulate_batch`` on ``threads`` threads against B sequential ``simulate`` calls and against native
-    ``mujoco.rollout`` on ``threads`` threads (the law in the actuators, :class:`bench_perf.NativeAnchor`),
+    ``mujoco.rollout`` on ``threads`` threads (the law in the actuators, :class:`mujoco_anchor.NativeAnchor`),
     the rounds of the three interleaved; then the same with another process holding one core (the two
     cores of the benchmark machine are shared: "no added load" is the machine as found).
 
@@ -135,11 +135,11 @@ def goal3(rollouts: int = 64, rounds: int = 3, threads: int = 2) -> dict:
         ``walls`` {"seq", "batch", "mujoco"} and ``loaded`` (same keys) of (median, min, max) wall times
         [s]; ``work`` rollouts x simulated s; ``dx`` the largest state difference batch - sequential;
         ``dev`` the largest link deviation native MuJoCo - flexarm [rad] (the sampling effect,
-        ``bench_perf.ANCHOR_TOLERANCE``); ``ok`` and ``verdicts``: batch >= 0.9 x native MuJoCo and
+        ``mujoco_anchor.ANCHOR_TOLERANCE``); ``ok`` and ``verdicts``: batch >= 0.9 x native MuJoCo and
         batch >= 0.9 x sequential (the goal with 10 % slack), idle and loaded.
     """
     sys.path.insert(0, str(Path(__file__).parent))
-    from bench_perf import ANCHOR_TOLERANCE, NativeAnchor, link_deviation
+    from mujoco_anchor import ANCHOR_TOLERANCE, NativeAnchor, link_deviation
 
     name, plant, make, ref = list(cases())[1]
     plants = rollout_plants(plant, rollouts)
