@@ -49,7 +49,8 @@ def simulate_batch(plants, controllers, reference, *, duration: float | None = N
         One plant for every rollout, or one per rollout (plain models: no payload, no disturbances,
         no continuous joints, which the compiled step covers).
     controllers : sequence of B laws
-        Distinct objects (a law keeps state between samples), each declaring ``measures``.
+        Distinct objects (a law keeps state between samples), each declaring ``measures``. Laws of one class
+        with the ``batched`` hook (:func:`flexarm.protocols.batched_law`) are called once per sample for all.
     reference : Reference
         Shared by all rollouts; its tabulated arrays are handed to the laws read-only.
     duration, sample_time, runaway
