@@ -6,8 +6,16 @@ The cached arms are shared by all tests: a test must not mutate them (use ``arm.
 
 from __future__ import annotations
 
-import functools
 import os
+
+# Single-threaded BLAS for the session and everything it starts (CLI subprocesses, the background docs build
+# and notebook kernels inherit it), set before numpy loads OpenBLAS: the suite runs on one core beside the
+# background jobs on the other, and OpenBLAS's worker threads, left spinning after each LAPACK call, took
+# that core from them (the so101 any-URDF test: 56-59 s in the suite, 21 s with one BLAS thread; the whole
+# suite 8.5-9.3 min -> 7.5 min on the 2-core machine). An inherited setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import functools
 import shutil
 import signal
 import subprocess
