@@ -609,14 +609,19 @@ class ObserverTracking(_Tracking):
         if not finite_sum(u):  # nothing of this sample kept: the Python path redoes it
             obs._zi = zi
             return None
+        self._keep_sample(obs, obs_twin, prev, x1h, x2h, q1c, count, zeta, u)
+        self._log = {"q1_hat": x1h, "v1_hat": x2h, "q1c": q1c, "theta_d": th, "e_ktheta": ek, "V": np.array([V])}
+        self._adapt(Y, s, w)
+        return u
+
+    def _keep_sample(self, obs, obs_twin, prev, x1h, x2h, q1c, count, zeta, u) -> None:
+        """What a compiled sample leaves behind: the observer's memory and estimate, its rhs count and ζ, and the
+        torque held over the next interval (as ``obs.update`` and ``__call__`` on the Python path)."""
         obs._prev, obs.x1_hat, obs.x2_hat, obs.q1c = prev, x1h, x2h, q1c
         obs.evaluations += count
         if obs_twin.robust:
             obs.last_zeta = obs_twin.last_zeta = zeta
         self._u_held = u
-        self._log = {"q1_hat": x1h, "v1_hat": x2h, "q1c": q1c, "theta_d": th, "e_ktheta": ek, "V": np.array([V])}
-        self._adapt(Y, s, w)
-        return u
 
     def memory(self):
         return np.concatenate([self.observer.memory(), self._u_held, self._diff_state()])
@@ -1087,11 +1092,7 @@ class AdaptiveObserverTracking(ObserverTracking):
             obs._zi = zi
             self._twin_estimate = None
             return None
-        obs._prev, obs.x1_hat, obs.x2_hat, obs.q1c = prev, x1h, x2h, q1c
-        obs.evaluations += count
-        if obs_twin.robust:
-            obs.last_zeta = obs_twin.last_zeta = zeta
-        self._u_held = u
+        self._keep_sample(obs, obs_twin, prev, x1h, x2h, q1c, count, zeta, u)
         log = {"q1_hat": x1h, "v1_hat": x2h, "q1c": q1c, "theta_d": th, "e_ktheta": ek, "V": np.array([V]),
                "P_hat": self.P_hat}  # (P̂ and σ̂ of this sample: arrays never written in place)
         if self._basis is not None:
