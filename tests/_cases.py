@@ -69,3 +69,14 @@ def library_or_skip(bindings, what: str):
     if lib is None:
         pytest.skip(f"{what} unavailable (no compiler/headers, or FLEXARM_NATIVE=0)")
     return lib
+
+
+def assert_same_run(a, b):
+    """Two Results of the same run on two paths: the same status, and states, torques and every logged internal
+    equal bit for bit."""
+    assert a.status == b.status
+    assert np.array_equal(a.x, b.x), f"max |dx| {np.abs(a.x - b.x).max():.3g}"
+    assert np.array_equal(a.u, b.u)
+    assert a.internals.keys() == b.internals.keys()
+    for key in a.internals:
+        assert np.array_equal(a.internals[key], b.internals[key]), key

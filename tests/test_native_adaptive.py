@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _cases import assert_same_run
 from flexarm.control.tracking import AdaptiveObserverTracking
 from flexarm.sim import simulate
 from flexarm.sim.loop import measurement
@@ -36,12 +37,8 @@ def _default(plant, ref, flag, gain=1.0, **changes):
 
 
 def _compare(a, b):
-    assert a.status == b.status == "ok"
-    assert np.array_equal(a.x, b.x), f"max |dx| {np.abs(a.x - b.x).max():.3g}"
-    assert np.array_equal(a.u, b.u)
-    assert a.internals.keys() == b.internals.keys()
-    for key in a.internals:
-        assert np.array_equal(a.internals[key], b.internals[key]), key
+    assert a.status == "ok"
+    assert_same_run(a, b)
 
 
 @pytest.mark.parametrize("arm", ["scara2", "panda"])

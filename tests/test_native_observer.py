@@ -21,6 +21,7 @@ import copy
 import numpy as np
 import pytest
 
+from _cases import assert_same_run
 from flexarm.control import registry
 from flexarm.errors import ConfigError
 from flexarm.observers import RobustSlidingObserver, SlidingObserver, _native
@@ -170,11 +171,7 @@ def test_closed_loop_runs_are_bit_identical(ch5_moves, sliding_kernels, monkeypa
         assert fast.observer.evaluations == slow.observer.evaluations > 0
     assert a.status == "ok"
     for other in (b, c):
-        assert np.array_equal(a.x, other.x), f"max |dx| {np.abs(a.x - other.x).max():.3g}"
-        assert np.array_equal(a.u, other.u)
-        assert a.internals.keys() == other.internals.keys()
-        for key in a.internals:
-            assert np.array_equal(a.internals[key], other.internals[key]), key
+        assert_same_run(a, other)
 
 
 @pytest.mark.parametrize("arm", ["scara2", "panda"])
