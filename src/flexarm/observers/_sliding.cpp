@@ -112,6 +112,9 @@ struct SplitJoints {
     return true;
   }
 };
+// the split steps inlined into their loops (Pinocchio's small spatial-algebra functions were calls: -O3 left
+// Inertia * Motion, SE3::actInv and the 6x6 SE3actOn out of line); inlining does not change a rounding
+#define FLEXARM_FLATTEN __attribute__((flatten))
 using Split = SplitJoints<pinocchio::JointModelRX, pinocchio::JointModelRY, pinocchio::JointModelRZ,
                           pinocchio::JointModelRevoluteUnaligned, pinocchio::JointModelPX, pinocchio::JointModelPY,
                           pinocchio::JointModelPZ, pinocchio::JointModelPrismaticUnaligned>;
@@ -256,7 +259,7 @@ struct Arm {
   }
 
   // the joint transforms at qq, unless sdata holds this very configuration (bit for bit)
-  void configure(const double* qq) {
+  FLEXARM_FLATTEN void configure(const double* qq) {
     if (configured && std::memcmp(sq.data(), qq, sizeof(double) * n) == 0) return;
     for (int i = 0; i < n; ++i) sq[i] = qq[i];
     for (JointIndex j = 1; j < (JointIndex)model.njoints; ++j)
@@ -266,7 +269,7 @@ struct Arm {
   }
 
   // ABA's q part at the configured q: Yaba[i] = I_i (its pass 1), then calc_aba and the parents' sums (pass 2)
-  void articulate() {
+  FLEXARM_FLATTEN void articulate() {
     if (articulated) return;
     for (JointIndex j = 1; j < (JointIndex)model.njoints; ++j) sdata.Yaba[j] = model.inertias[j].matrix();
     for (JointIndex j = (JointIndex)model.njoints - 1; j > 0; --j)
@@ -275,7 +278,7 @@ struct Arm {
   }
 
   // pinocchio::rnea at the configured q (velocity v, acceleration a in this->v, this->a), with gravity g
-  void rnea_split(const pinocchio::Motion& g) {
+  FLEXARM_FLATTEN void rnea_split(const pinocchio::Motion& g) {
     sdata.tau.setZero();
     sdata.v[0].setZero();
     sdata.a_gf[0] = -g;
@@ -285,6 +288,20 @@ struct Arm {
     for (JointIndex j = (JointIndex)model.njoints - 1; j > 0; --j)
       Split::run<Pass2>(model.joints[j], sdata.joints[j], model, sdata);
     sdata.tau.array() += model.armature.array() * a.array();
+  }
+
+  // pinocchio::aba at the configured q and articulated inertias (velocity v, torque a in this->v, this->a)
+  FLEXARM_FLATTEN void aba_split() {
+    sdata.v[0].setZero();
+    sdata.a_gf[0] = -model.gravity;
+    sdata.f[0].setZero();
+    sdata.u = a;
+    for (JointIndex j = 1; j < (JointIndex)model.njoints; ++j)
+      Split::run<AbaVelocityStep1>(model.joints[j], sdata.joints[j], model, sdata, v);
+    for (JointIndex j = (JointIndex)model.njoints - 1; j > 0; --j)
+      Split::run<AbaVelocityStep2>(model.joints[j], sdata.joints[j], model, sdata);
+    for (JointIndex j = 1; j < (JointIndex)model.njoints; ++j)
+      Split::run<AbaVelocityStep3>(model.joints[j], sdata.joints[j], model, sdata);
   }
 
   // c(q, x) = C(q, x) x: RNEA(q, x, 0) with gravity off (LinkModel.velocity_product)
@@ -321,16 +338,7 @@ struct Arm {
     if (split) {
       configure(qq);
       articulate();
-      sdata.v[0].setZero();
-      sdata.a_gf[0] = -model.gravity;
-      sdata.f[0].setZero();
-      sdata.u = a;
-      for (JointIndex j = 1; j < (JointIndex)model.njoints; ++j)
-        Split::run<AbaVelocityStep1>(model.joints[j], sdata.joints[j], model, sdata, v);
-      for (JointIndex j = (JointIndex)model.njoints - 1; j > 0; --j)
-        Split::run<AbaVelocityStep2>(model.joints[j], sdata.joints[j], model, sdata);
-      for (JointIndex j = 1; j < (JointIndex)model.njoints; ++j)
-        Split::run<AbaVelocityStep3>(model.joints[j], sdata.joints[j], model, sdata);
+      aba_split();
       for (int i = 0; i < n; ++i) res[i] = sdata.ddq[i];
       return;
     }
