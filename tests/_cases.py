@@ -80,3 +80,50 @@ def assert_same_run(a, b):
     assert a.internals.keys() == b.internals.keys()
     for key in a.internals:
         assert np.array_equal(a.internals[key], b.internals[key]), key
+
+
+#: every 1-DOF joint type the kernels' split Pinocchio passes cover (flexarm/_pinocchio_split.hpp): RZ, RY, RX, a
+#: revolute about a tilted axis, prismatic along z and along a tilted axis, with rotated joint origins
+MIXED_URDF = """<robot name="mixed">
+  <link name="base"/>
+  <link name="a"><inertial><origin xyz="0.02 0 0.1" rpy="0.1 0 0"/><mass value="2"/>
+    <inertia ixx="0.03" iyy="0.03" izz="0.015" ixy="0.001" ixz="0" iyz="0.002"/></inertial></link>
+  <link name="b"><inertial><origin xyz="0 0.05 0.15"/><mass value="1.5"/>
+    <inertia ixx="0.015" iyy="0.012" izz="0.006" ixy="0" ixz="0.001" iyz="0"/></inertial></link>
+  <link name="c"><inertial><origin xyz="0.1 0 0"/><mass value="1"/>
+    <inertia ixx="0.004" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="d"><inertial><origin xyz="0 0 0.05"/><mass value="0.8"/>
+    <inertia ixx="0.003" iyy="0.003" izz="0.002" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <link name="e"><inertial><origin xyz="0.03 0.02 0.04"/><mass value="0.5"/>
+    <inertia ixx="0.002" iyy="0.001" izz="0.0015" ixy="0.0001" ixz="0" iyz="0"/></inertial></link>
+  <link name="f"><inertial><origin xyz="0 0 0.02"/><mass value="0.3"/>
+    <inertia ixx="0.0005" iyy="0.0005" izz="0.0003" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="rz" type="revolute"><parent link="base"/><child link="a"/><origin xyz="0 0 0.1"/>
+    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="100" velocity="2"/></joint>
+  <joint name="ry" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0 0 0.2" rpy="0.3 0 0"/>
+    <axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="100" velocity="2"/></joint>
+  <joint name="rx" type="revolute"><parent link="b"/><child link="c"/><origin xyz="0 0.1 0.3"/>
+    <axis xyz="1 0 0"/><limit lower="-3" upper="3" effort="100" velocity="2"/></joint>
+  <joint name="tilted" type="revolute"><parent link="c"/><child link="d"/><origin xyz="0.2 0 0" rpy="0 0.2 0.1"/>
+    <axis xyz="0.6 0 0.8"/><limit lower="-3" upper="3" effort="100" velocity="2"/></joint>
+  <joint name="slide" type="prismatic"><parent link="d"/><child link="e"/><origin xyz="0 0 0.1"/>
+    <axis xyz="0 0 1"/><limit lower="-0.2" upper="0.2" effort="100" velocity="1"/></joint>
+  <joint name="slide_tilted" type="prismatic"><parent link="e"/><child link="f"/><origin xyz="0 0.05 0"/>
+    <axis xyz="0.8 0.6 0"/><limit lower="-0.2" upper="0.2" effort="100" velocity="1"/></joint>
+</robot>"""
+
+
+def mixed_arm():
+    """A flexible-joint arm on :data:`MIXED_URDF` (its joint kinds checked)."""
+    import warnings
+
+    from flexarm.flexjoint import FlexibleJointArm
+    from flexarm.urdf import load
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the loader's end-effector notice
+        arm = load(MIXED_URDF)
+    kinds = {arm.model.joints[j].shortname() for j in range(1, arm.model.njoints)}
+    assert kinds == {"JointModelRZ", "JointModelRY", "JointModelRX", "JointModelRevoluteUnaligned",
+                     "JointModelPZ", "JointModelPrismaticUnaligned"}
+    return FlexibleJointArm(arm, stiffness=800.0, rotor_inertia=1e-3, link_damping=0.02, motor_damping=0.1)

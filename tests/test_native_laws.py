@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import flexarm as fa
-from _cases import library_or_skip
+from _cases import library_or_skip, mixed_arm
 from flexarm.control import _native_laws
 from flexarm.control._common import dot_cols, dot_rows, link_jet, link_regressor, shift, vdot
 from flexarm.control.adaptive import AdaptiveController
@@ -32,6 +32,7 @@ def _panda():
 
 
 ARMS = {
+    "mixed": (mixed_arm, np.array([0.1, 0.3, -0.2, 0.4, 0.05, 0.02]), np.full(6, 0.2)),
     "scara2": (thesis.scara2, np.array([0.3, 0.9]), np.array([0.4, -0.5])),
     "panda": (_panda, np.array([0.0, -0.4, 0.0, -2.0, 0.0, 1.6, 0.8]), 0.3 * np.array([1, -1, 1, -1, 1, -1, 1.0])),
 }
@@ -84,6 +85,10 @@ def _same_logs(a, b):
 
 
 def test_kernel_regressor_and_jet_are_the_python_ones_bit_for_bit(case, lib):
+    """The kernel's Slotine-Li link regressor (Pinocchio's joint torque regressor split at q: one set of joint
+    transforms for both passes, only the base columns carried up the chain) and link jet equal the Python path's
+    (two pinocchio.computeJointTorqueRegressor calls, pinocchio.aba) bit for bit; "mixed" has every joint
+    type the split covers."""
     _, plant, _ = case
     k = _native_laws.kernel(plant, plant)
     rng = np.random.default_rng(1)

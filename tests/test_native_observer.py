@@ -21,12 +21,13 @@ import copy
 import numpy as np
 import pytest
 
-from _cases import assert_same_run
+from _cases import assert_same_run, mixed_arm
 from flexarm.control import registry
 from flexarm.errors import ConfigError
 from flexarm.observers import RobustSlidingObserver, SlidingObserver, _native
 from flexarm.sim import LowPass, simulate
 from flexarm.sim.loop import measurement
+from flexarm.trajectories import rest_to_rest
 
 T = 0.001
 LAWS = ("tracking_full_state", "tracking_observer", "tracking_adaptive")
@@ -174,13 +175,19 @@ def test_closed_loop_runs_are_bit_identical(ch5_moves, sliding_kernels, monkeypa
         assert_same_run(a, other)
 
 
-@pytest.mark.parametrize("arm", ["scara2", "panda"])
+@pytest.mark.parametrize("arm", ["scara2", "panda", "mixed"])
 def test_kernel_theta_derivatives_match(ch5_moves, sliding_kernels, arm):
     """θd, θ̇d, θ̈d, s, e, M̂ and Y_d of the law kernel equal the Python path at random states, with the
-    adaptive law's estimate moved off the model's parameters."""
+    adaptive law's estimate moved off the model's parameters; "mixed" has every joint type of the split
+    Pinocchio passes (Y_d by the split Slotine-Li regressor, the Python path by two Pinocchio regressor calls)."""
     from flexarm.control.tracking import _STEPS
 
-    plant, ref = ch5_moves[arm]
+    if arm == "mixed":
+        plant = mixed_arm()
+        q0 = np.array([0.1, 0.3, -0.2, 0.4, 0.05, 0.02])
+        ref = rest_to_rest(q0, q0 + 0.2, 1.0, order=9)
+    else:
+        plant, ref = ch5_moves[arm]
     law = _set_native(registry.get("tracking_adaptive").default(plant, sample_time=T, reference=ref), False)
     law.P_hat = law.P_hat * 1.1
     law.links.set(law.P_hat)
@@ -198,35 +205,6 @@ def test_kernel_theta_derivatives_match(ch5_moves, sliding_kernels, arm):
         np.testing.assert_allclose(Y @ law.P_hat + law.Ks * r.q - law.K2 * s, th, rtol=1e-10, atol=1e-9)
 
 
-MIXED_URDF = """<robot name="mixed">
-  <link name="base"/>
-  <link name="a"><inertial><origin xyz="0.02 0 0.1" rpy="0.1 0 0"/><mass value="2"/>
-    <inertia ixx="0.03" iyy="0.03" izz="0.015" ixy="0.001" ixz="0" iyz="0.002"/></inertial></link>
-  <link name="b"><inertial><origin xyz="0 0.05 0.15"/><mass value="1.5"/>
-    <inertia ixx="0.015" iyy="0.012" izz="0.006" ixy="0" ixz="0.001" iyz="0"/></inertial></link>
-  <link name="c"><inertial><origin xyz="0.1 0 0"/><mass value="1"/>
-    <inertia ixx="0.004" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <link name="d"><inertial><origin xyz="0 0 0.05"/><mass value="0.8"/>
-    <inertia ixx="0.003" iyy="0.003" izz="0.002" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <link name="e"><inertial><origin xyz="0.03 0.02 0.04"/><mass value="0.5"/>
-    <inertia ixx="0.002" iyy="0.001" izz="0.0015" ixy="0.0001" ixz="0" iyz="0"/></inertial></link>
-  <link name="f"><inertial><origin xyz="0 0 0.02"/><mass value="0.3"/>
-    <inertia ixx="0.0005" iyy="0.0005" izz="0.0003" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <joint name="rz" type="revolute"><parent link="base"/><child link="a"/><origin xyz="0 0 0.1"/>
-    <axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="100" velocity="2"/></joint>
-  <joint name="ry" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0 0 0.2" rpy="0.3 0 0"/>
-    <axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="100" velocity="2"/></joint>
-  <joint name="rx" type="revolute"><parent link="b"/><child link="c"/><origin xyz="0 0.1 0.3"/>
-    <axis xyz="1 0 0"/><limit lower="-3" upper="3" effort="100" velocity="2"/></joint>
-  <joint name="tilted" type="revolute"><parent link="c"/><child link="d"/><origin xyz="0.2 0 0" rpy="0 0.2 0.1"/>
-    <axis xyz="0.6 0 0.8"/><limit lower="-3" upper="3" effort="100" velocity="2"/></joint>
-  <joint name="slide" type="prismatic"><parent link="d"/><child link="e"/><origin xyz="0 0 0.1"/>
-    <axis xyz="0 0 1"/><limit lower="-0.2" upper="0.2" effort="100" velocity="1"/></joint>
-  <joint name="slide_tilted" type="prismatic"><parent link="e"/><child link="f"/><origin xyz="0 0.05 0"/>
-    <axis xyz="0.8 0.6 0"/><limit lower="-0.2" upper="0.2" effort="100" velocity="1"/></joint>
-</robot>"""
-
-
 def test_split_dynamics_equal_pinocchio_on_every_joint_type(sliding_kernels):
     """The kernels run Pinocchio's ABA and RNEA split at the configuration (joint transforms and articulated
     inertias computed once per link position and shared by the evaluations there). On an arm with every
@@ -235,18 +213,8 @@ def test_split_dynamics_equal_pinocchio_on_every_joint_type(sliding_kernels):
     Pinocchio's own rnea/aba, bit for bit: at new positions, again at the same position with other
     velocities (the shared transforms, as RK4's stages 2 and 3 use them), and after new link parameters at
     the same position (the articulated inertias recomputed, the transforms kept)."""
-    import warnings
 
-    from flexarm.flexjoint import FlexibleJointArm
-    from flexarm.urdf import load
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # the loader's end-effector notice
-        arm = load(MIXED_URDF)
-    kinds = {arm.model.joints[j].shortname() for j in range(1, arm.model.njoints)}
-    assert kinds == {"JointModelRZ", "JointModelRY", "JointModelRX", "JointModelRevoluteUnaligned",
-                     "JointModelPZ", "JointModelPrismaticUnaligned"}
-    plant = FlexibleJointArm(arm, stiffness=800.0, rotor_inertia=1e-3, link_damping=0.02, motor_damping=0.1)
+    plant = mixed_arm()
     obs = RobustSlidingObserver(plant, Q=30.0, lambda1=0.05, gamma1=200.0, gamma2=100.0, sample_time=T,
                                 rho=(0.5, 0.2, 0.3, 0.05))
     twin = _native.ObserverTwin(sliding_kernels, obs)

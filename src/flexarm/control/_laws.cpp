@@ -3,8 +3,10 @@
 // Each step does the same operations, in the same order, as the law's Python path (AdaptiveController and
 // RobustController.__call__ with derivatives="analytic", through flexarm.control._common's link_jet,
 // derivatives_along, shift, dot_rows, dot_cols and desired_motor_trajectory): with no FMA contraction
-// (-ffp-contract=off) and Pinocchio's own template instantiations the results are bitwise identical
-// (tested in tests/test_native_laws.py). Plain C ABI (loaded with ctypes): no Python headers.
+// (-ffp-contract=off), Pinocchio's own template instantiations and, for the Slotine-Li link regressor, Pinocchio's
+// statements split at q (flexarm/_pinocchio_split.hpp: one set of joint transforms for its two passes, only the
+// base columns carried up the chain) the results are bitwise identical (tested in tests/test_native_laws.py, on
+// an arm with every joint type the split covers). Plain C ABI (loaded with ctypes): no Python headers.
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
@@ -17,6 +19,7 @@
 #include <pinocchio/algorithm/rnea.hpp>
 
 #include "../_pinocchio_model.hpp"
+#include "../_pinocchio_split.hpp"
 
 namespace {
 using Vec = Eigen::VectorXd;
@@ -31,13 +34,24 @@ struct Laws {
   pinocchio::Data data, jdata, data0;
   int n = 0, p = 0, r = 0, r1 = 0;
   std::vector<long> cols;
-  Vec zero, vq, vv, va, vt;
+  Vec zero, vq, vv, va, vt, vw;
   Mat Ya, Ym;
+  bool split = false;               // every joint of the model covered by flexarm::split
+  flexarm::split::SlotineLi slotine_li;  // the link regressor split at q (when split)
 
   // Y_1 (n, r1) row-major: [Y_b(q, v, a, v_ref) | diag(v_ref)] in two passes (_common.link_regressor):
   // Y(q, (v + vr)/2, a) - Y0(q, (v - vr)/2, 0) (Y0: gravity off), then the base columns.
   void link_regressor(const double* q, const double* v, const double* a, const double* vr, double* out) {
     for (int i = 0; i < n; ++i) { vq[i] = q[i]; va[i] = a[i]; vv[i] = (v[i] + vr[i]) * 0.5; }
+    if (split) {  // the same bits as the two calls below
+      for (int i = 0; i < n; ++i) vw[i] = (v[i] - vr[i]) * 0.5;
+      slotine_li.compute(model, vq, vv, va, vw, zero, out, r1);
+      for (int i = 0; i < n; ++i) {
+        double* row = out + static_cast<std::ptrdiff_t>(i) * r1;
+        for (int k = 0; k < n; ++k) row[r + k] = (k == i) ? vr[i] : 0.0;
+      }
+      return;
+    }
     Ya = flexarm::joint_torque_regressor(model, data, vq, vv, va);
     for (int i = 0; i < n; ++i) vv[i] = (v[i] - vr[i]) * 0.5;
     Ym = flexarm::joint_torque_regressor(model0, data0, vq, vv, zero);
@@ -194,6 +208,11 @@ void* fl_create(const std::int64_t* ints, std::size_t n_ints, const double* real
     L->vv = Vec::Zero(n);
     L->va = Vec::Zero(n);
     L->vt = Vec::Zero(n);
+    L->vw = Vec::Zero(n);
+    L->split = true;
+    for (pinocchio::JointIndex j = 1; j < (pinocchio::JointIndex)L->model.njoints; ++j)
+      if (!flexarm::split::Split::covers(L->model.joints[j])) L->split = false;
+    if (L->split) L->slotine_li.setup(L->model, L->cols);
     return L;
   } catch (...) {
     return nullptr;

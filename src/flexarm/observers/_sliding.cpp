@@ -33,8 +33,10 @@
 #include <pinocchio/algorithm/rnea.hpp>
 
 #include "../_pinocchio_model.hpp"
+#include "../_pinocchio_split.hpp"
 
 namespace {
+using namespace flexarm::split;
 using Vec = Eigen::VectorXd;
 // Pinocchio's algorithms take their vectors as Eigen::Ref<const VectorXd>: the instantiation libpinocchio_default
 // ships, so the fallback calls below link to it instead of compiling their own (see control/_laws.cpp).
@@ -68,159 +70,6 @@ double sqsum(const double* x, int n, std::vector<double>& tmp) {
   for (int i = 0; i < n; ++i) tmp[i] = x[i] * x[i];
   return np_sum(tmp.data(), n);
 }
-
-// ------------------------------------------------------------------ Pinocchio's ABA and RNEA, split at q
-// The observer evaluates its right-hand side 4m times per sample at only 2m + 1 link positions (RK4's
-// stages 2 and 3 share their instant, as do stage 4 and the next step's stage 1), and θd's jet evaluates
-// RNEA twice and ABA once at the same position. pinocchio::aba / rnea redo the joint transforms and (ABA)
-// the articulated-body inertias at every call. Below, the same statements as Pinocchio's local-convention
-// ABA and its RNEA (pinocchio/src/algorithm/aba.hxx, rnea.hxx), split into what depends on q only (the joint
-// placements liMi, and on demand the articulated inertias with U, D⁻¹ of calc_aba) and what depends on the
-// velocity and the torque, and without the extras ABA computes that the ddq does not use (the link
-// accelerations a, the forces f of pass 3, the final force pass). Each value is computed by the same
-// expression on the same operands as in Pinocchio, so every result is bitwise that of pinocchio::aba /
-// rnea (tests/test_native_observer.py: the compiled observer and laws equal the Python path, which calls
-// Pinocchio's own functions). Only joints whose velocity-only update calc(data, Blank, v) is the velocity
-// part of calc(data, q, v) use it (1-DOF revolute and prismatic, aligned or not); any other joint makes the
-// Arm call pinocchio::aba / rnea as before.
-using pinocchio::JointIndex;
-using Model = pinocchio::Model;
-using Data = pinocchio::Data;
-
-// The split steps are run for the joint types whose calc(data, Blank, v) is exactly the velocity part of
-// calc(data, q, v) (1-DOF revolute and prismatic, aligned or not) and instantiated for these eight only, not
-// through Pinocchio's visitor for every type of its collection (that halved the compiler time of this file).
-template <typename... JointModels>
-struct SplitJoints {
-  // whether the joint is of one of the types
-  static bool covers(const pinocchio::JointModel& jmodel) {
-    return ((boost::get<JointModels>(&jmodel.toVariant()) != nullptr) || ...);
-  }
-  // Step::algo(jmodel, jdata, args...) with the joint's own types
-  template <typename Step, typename... Args>
-  static void run(const pinocchio::JointModel& jmodel, pinocchio::JointData& jdata, Args&&... args) {
-    if (!(visit<Step, JointModels>(jmodel, jdata, args...) || ...))
-      throw std::logic_error("flexarm: the split ABA/RNEA reached a joint type it does not cover");
-  }
-
- private:
-  template <typename Step, typename JM, typename... Args>
-  static bool visit(const pinocchio::JointModel& jmodel, pinocchio::JointData& jdata, Args&... args) {
-    const JM* jm = boost::get<JM>(&jmodel.toVariant());
-    if (jm == nullptr) return false;
-    Step::algo(*jm, boost::get<typename JM::JointDataDerived>(jdata.toVariant()), args...);
-    return true;
-  }
-};
-// the split steps inlined into their loops (Pinocchio's small spatial-algebra functions were calls: -O3 left
-// Inertia * Motion, SE3::actInv and the 6x6 SE3actOn out of line); inlining does not change a rounding
-#define FLEXARM_FLATTEN __attribute__((flatten))
-using Split = SplitJoints<pinocchio::JointModelRX, pinocchio::JointModelRY, pinocchio::JointModelRZ,
-                          pinocchio::JointModelRevoluteUnaligned, pinocchio::JointModelPX, pinocchio::JointModelPY,
-                          pinocchio::JointModelPZ, pinocchio::JointModelPrismaticUnaligned>;
-
-// the velocity-only joint update calc(data, Blank, v)
-template <typename JointModel>
-void velocity_calc(const pinocchio::JointModelBase<JointModel>& jmodel,
-                   pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Vec& v) {
-  jmodel.derived().calc(jdata.derived(), pinocchio::Blank(), v);
-}
-
-// q part of a forward pass: the joint transform and liMi (ABA's and RNEA's first statements)
-struct ConfigStep {
-  template <typename JointModel>
-  static void algo(const pinocchio::JointModelBase<JointModel>& jmodel,
-                   pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Model& model,
-                   Data& data, const Vec& q) {
-    const JointIndex i = jmodel.id();
-    jmodel.calc(jdata.derived(), q);
-    data.liMi[i] = model.jointPlacements[i] * jdata.M();
-  }
-};
-
-// q part of ABA's backward pass: calc_aba (U, D⁻¹, UD⁻¹, Ia - UD⁻¹Uᵀ) and the parent's articulated inertia
-struct ArticulateStep {
-  template <typename JointModel>
-  static void algo(const pinocchio::JointModelBase<JointModel>& jmodel,
-                   pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Model& model,
-                   Data& data) {
-    const JointIndex i = jmodel.id();
-    const JointIndex parent = model.parents[i];
-    typename pinocchio::Inertia::Matrix6& Ia = data.Yaba[i];
-    jmodel.calc_aba(jdata.derived(), jmodel.jointVelocitySelector(model.armature), Ia, parent > 0);
-    if (parent > 0) data.Yaba[parent] += pinocchio::impl::internal::SE3actOn<double>::run(data.liMi[i], Ia);
-  }
-};
-
-// RneaForwardStep at the stored q: the velocity-only joint update, then Pinocchio's statements
-struct RneaVelocityStep {
-  template <typename JointModel>
-  static void algo(const pinocchio::JointModelBase<JointModel>& jmodel,
-                   pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Model& model,
-                   Data& data, const Vec& v, const Vec& a) {
-    const JointIndex i = jmodel.id();
-    const JointIndex parent = model.parents[i];
-    velocity_calc(jmodel, jdata, v);
-    data.v[i] = jdata.v();
-    if (parent > 0) data.v[i] += data.liMi[i].actInv(data.v[parent]);
-    data.a_gf[i] = jdata.c() + (data.v[i] ^ jdata.v());
-    data.a_gf[i] += jdata.S() * jmodel.JointMappedVelocitySelector(a);
-    data.a_gf[i] += data.liMi[i].actInv(data.a_gf[parent]);
-    model.inertias[i].__mult__(data.v[i], data.h[i]);
-    model.inertias[i].__mult__(data.a_gf[i], data.f[i]);
-    data.f[i] += data.v[i].cross(data.h[i]);
-  }
-};
-
-// AbaLocalConventionForwardStep1 at the stored q (its Yaba[i] = I_i is in the articulated part)
-struct AbaVelocityStep1 {
-  template <typename JointModel>
-  static void algo(const pinocchio::JointModelBase<JointModel>& jmodel,
-                   pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Model& model,
-                   Data& data, const Vec& v) {
-    const JointIndex i = jmodel.id();
-    const JointIndex parent = model.parents[i];
-    velocity_calc(jmodel, jdata, v);
-    data.v[i] = jdata.v();
-    if (parent > 0) data.v[i] += data.liMi[i].actInv(data.v[parent]);
-    data.a_gf[i] = jdata.c() + (data.v[i] ^ jdata.v());
-    data.h[i] = model.inertias[i] * data.v[i];
-    data.f[i] = data.v[i].cross(data.h[i]);
-  }
-};
-
-// AbaLocalConventionBackwardStep with the articulated inertias and U, D⁻¹ of the stored q
-struct AbaVelocityStep2 {
-  template <typename JointModel>
-  static void algo(const pinocchio::JointModelBase<JointModel>& jmodel,
-                   pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Model& model,
-                   Data& data) {
-    const JointIndex i = jmodel.id();
-    const JointIndex parent = model.parents[i];
-    const typename pinocchio::Inertia::Matrix6& Ia = data.Yaba[i];
-    jmodel.jointVelocitySelector(data.u) -= jdata.S().transpose() * data.f[i];
-    if (parent > 0) {
-      pinocchio::Force& pa = data.f[i];
-      pa.toVector().noalias() += Ia * data.a_gf[i].toVector() + jdata.UDinv() * jmodel.jointVelocitySelector(data.u);
-      data.f[parent] += data.liMi[i].act(pa);
-    }
-  }
-};
-
-// AbaLocalConventionForwardStep2 down to ddq (the a and f it sets after are not used here)
-struct AbaVelocityStep3 {
-  template <typename JointModel>
-  static void algo(const pinocchio::JointModelBase<JointModel>& jmodel,
-                   pinocchio::JointDataBase<typename JointModel::JointDataDerived>& jdata, const Model& model,
-                   Data& data) {
-    const JointIndex i = jmodel.id();
-    const JointIndex parent = model.parents[i];
-    data.a_gf[i] += data.liMi[i].actInv(data.a_gf[parent]);
-    jmodel.jointVelocitySelector(data.ddq).noalias() =
-        jdata.Dinv() * jmodel.jointVelocitySelector(data.u) - jdata.UDinv().transpose() * data.a_gf[i].toVector();
-    data.a_gf[i] += jdata.S() * jmodel.jointVelocitySelector(data.ddq);
-  }
-};
 
 // A Pinocchio model of the arm with its own Data, the inertias set from a realised π.
 struct Arm {
@@ -473,6 +322,7 @@ struct Links {
   int n = 0, r = 0;
   Vec Ks, K1, K2, D;
   std::vector<int> columns;  // the base regressor's columns of the full one
+  SlotineLi slotine_li;      // Y_d split at q1 (when the arm's joints are covered)
   double c[13] = {0};  // hj, 2 hj, h, 2 h, h², then (τ, τ²/2, τ³/6, τ⁴/24) for τ = +h and τ = -h
   Vec e, qrd, qrdd, s, vm, vd, ri, cv, a1, j1, ap, am, f0, fp, fm, rq, rdq, rddq, tau, qq, vv, cc;
   // the laws' constant factors (fsl_set_gains): full state (Jm/Ks, Dm/Ks, K4/Ks, Jm/Ks²); observer law
@@ -519,18 +369,22 @@ struct Links {
       Vec& v = arm.v;
       for (int i = 0; i < n; ++i) { q[i] = q1[i]; v[i] = vm[i]; }
       const int rn = r + n;
-      Eigen::MatrixXd Yp = flexarm::joint_torque_regressor(arm.model, data, q, v, qrdd);
-      for (int i = 0; i < n; ++i) v[i] = vd[i];
-      arm.model.gravity.setZero();
-      const Eigen::MatrixXd& Ym = flexarm::joint_torque_regressor(arm.model, data, q, v, arm.zero);
-      arm.model.gravity = arm.gravity;
-      for (int i = 0; i < n; ++i) {
-        for (int k = 0; k < r; ++k) {
-          const int col = columns[k];
-          Y[i * rn + k] = Yp(i, col) - Ym(i, col);
-        }
-        for (int k = 0; k < n; ++k) Y[i * rn + r + k] = i == k ? qrd[i] : 0.0;
+      if (arm.split) {
+        slotine_li.compute(arm.model, q, v, qrdd, vd, arm.zero, Y, rn);
+      } else {
+        Eigen::MatrixXd Yp = flexarm::joint_torque_regressor(arm.model, data, q, v, qrdd);
+        for (int i = 0; i < n; ++i) v[i] = vd[i];
+        arm.model.gravity.setZero();
+        const Eigen::MatrixXd& Ym = flexarm::joint_torque_regressor(arm.model, data, q, v, arm.zero);
+        arm.model.gravity = arm.gravity;
+        for (int i = 0; i < n; ++i)
+          for (int k = 0; k < r; ++k) {
+            const int col = columns[k];
+            Y[i * rn + k] = Yp(i, col) - Ym(i, col);
+          }
       }
+      for (int i = 0; i < n; ++i)
+        for (int k = 0; k < n; ++k) Y[i * rn + r + k] = i == k ? qrd[i] : 0.0;
     }
     // link jet: q̈1 and, by a central difference of step hj along (q̇1, q̈1, q̇2), q⃛1
     acc(q1, v1, q2, a1.data());
@@ -675,6 +529,7 @@ void* fsl_create(const std::int64_t* ints, std::size_t n_ints, const double* rea
       if (columns[i] < 0 || columns[i] >= 10 * n) { delete l; return nullptr; }
       l->columns.push_back(static_cast<int>(columns[i]));
     }
+    if (l->arm.split) l->slotine_li.setup(l->arm.model, std::vector<long>(columns, columns + r));
     for (Vec* b : {&l->e, &l->qrd, &l->qrdd, &l->s, &l->vm, &l->vd, &l->ri, &l->cv, &l->a1, &l->j1, &l->ap,
                    &l->am, &l->f0, &l->fp, &l->fm, &l->rq, &l->rdq, &l->rddq, &l->tau, &l->qq, &l->vv, &l->cc})
       b->setZero(n);
