@@ -610,7 +610,7 @@ class ObserverTracking(_Tracking):
             obs._zi = zi
             return None
         self._keep_sample(obs, obs_twin, prev, x1h, x2h, q1c, count, zeta, u)
-        self._log = {"q1_hat": x1h, "v1_hat": x2h, "q1c": q1c, "theta_d": th, "e_ktheta": ek, "V": np.array([V])}
+        self._log = {"q1_hat": x1h, "v1_hat": x2h, "q1c": q1c, "theta_d": th, "e_ktheta": ek, "V": V}
         self._adapt(Y, s, w)
         return u
 
@@ -1093,7 +1093,7 @@ class AdaptiveObserverTracking(ObserverTracking):
             self._twin_estimate = None
             return None
         self._keep_sample(obs, obs_twin, prev, x1h, x2h, q1c, count, zeta, u)
-        log = {"q1_hat": x1h, "v1_hat": x2h, "q1c": q1c, "theta_d": th, "e_ktheta": ek, "V": np.array([V]),
+        log = {"q1_hat": x1h, "v1_hat": x2h, "q1c": q1c, "theta_d": th, "e_ktheta": ek, "V": V,
                "P_hat": self.P_hat}  # (P̂ and σ̂ of this sample: arrays never written in place)
         if self._basis is not None:
             log["scales"] = self._c

@@ -271,27 +271,38 @@ class LinksTwin(_Twin):
     def observer_law(self, obs_twin, prev, q21, v21, a2, u, tau_s, x1h, x2h, ref, regressor: bool):
         """One sample of ObserverTracking with its observer's update (``obs_twin``, an :class:`ObserverTwin`
         synced with the observer's LinkModel) from the observer's memory (prev (4n), x̂1, x̂2) and the motor
-        sample. Returns (prev, x̂1, x̂2, q1c, evaluations, ζ, u, θd, e_kθ, ŝ_q, w, V, Y_d or None)."""
+        sample. Returns (prev, x̂1, x̂2, q1c, evaluations, ζ, u, θd, e_kθ, ŝ_q, w, V (1,), Y_d or None)."""
         n = self.n
         W = self._Wo
         if W is None:
             rn = self._Y.shape[1]
             self._Wo = W = np.zeros(27 * n + 2 + n * rn + n * n)
             self._Wop = W.ctypes.data
-            self._Wo_in, self._Wo_tau, self._Wo_x = W[:8 * n], W[8 * n:9 * n], W[9 * n:11 * n]
-            self._Wo_R = W[12 * n + 1:17 * n + 1]
+            self._Wo_head = W[:17 * n + 1]
             self._Wo_Y = W[22 * n + 2:22 * n + 2 + n * rn].reshape(n, rn)
-        np.concatenate((prev, q21, v21, a2, u), out=self._Wo_in)
-        if tau_s is not None:
-            self._Wo_tau[:] = tau_s
-        np.concatenate((x1h, x2h), out=self._Wo_x)
-        np.concatenate((ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q), out=self._Wo_R)
+        self._load(self._Wo_head, prev, q21, v21, a2, u, tau_s, x1h, x2h, ref)
         count = self.lib.fsl_observer_law(self.handle, obs_twin.handle, self._Wop, tau_s is not None, int(regressor))
-        C = W[:22 * n + 2].copy()  # one copy, the results are views of it
+        return (*self._results(W, count), self._Wo_Y.copy() if regressor else None)
+
+    _PLACEHOLDER = np.zeros(1)
+
+    def _load(self, head, prev, q21, v21, a2, u, tau_s, x1h, x2h, ref) -> None:
+        """The sample's inputs into ``head``, the first 17n + 1 entries of an observer-law workspace (layout:
+        fsl_observer_law in _sliding.cpp): the observer's memory and the motor sample (8n), τ_s (n), x̂1, x̂2 (2n),
+        q1c (n), ζ (1), the reference rows (5n), in one copy. q1c and ζ are outputs and τ_s is not read without
+        one (given_tau_s = 0): their slots get placeholders."""
+        np.concatenate((prev, q21, v21, a2, u, u if tau_s is None else tau_s, x1h, x2h, x1h, self._PLACEHOLDER,
+                        ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q), out=head)
+
+    def _results(self, W, count):
+        """(prev, x̂1, x̂2, q1c, evaluations, ζ, u, θd, e_kθ, ŝ_q, w, V) of an observer-law sample from its workspace
+        ``W``: views of one copy, V as a (1,) array."""
+        n = self.n
+        C = W[:22 * n + 2].copy()
         o = 17 * n + 1
         return (C[:4 * n], C[9 * n:10 * n], C[10 * n:11 * n], C[11 * n:12 * n], count, float(C[12 * n]),
                 C[o:o + n], C[o + n:o + 2 * n], C[o + 2 * n:o + 3 * n], C[o + 3 * n:o + 4 * n], C[o + 4 * n:o + 5 * n],
-                float(C[22 * n + 1]), self._Wo_Y.copy() if regressor else None)
+                C[22 * n + 1:22 * n + 2])
 
     def push(self, links) -> None:
         """Push the realised π and D of ``links`` now, changed or not (:meth:`sync` pushes on a change only;
@@ -339,8 +350,7 @@ class LinksTwin(_Twin):
         # ĉ̇ (a), P̂̇ (r + n), status
         self._Wa = W = np.zeros(base + 2 * a + 2 * rn + 1)
         self._Wap = W.ctypes.data
-        self._Wa_in, self._Wa_tau, self._Wa_x = W[:8 * n], W[8 * n:9 * n], W[9 * n:11 * n]
-        self._Wa_R = W[12 * n + 1:17 * n + 1]
+        self._Wa_head = W[:17 * n + 1]
         self._Wa_c, self._Wa_P = W[base:base + a], W[base + a:base + a + rn]
         self._Wa_base, self._Wa_a = base, a
 
@@ -350,7 +360,7 @@ class LinksTwin(_Twin):
         does not follow: see :meth:`push`).
 
         ``estimate`` = (ĉ, P̂) of this sample (σ̂ or P̂, and P̂) when the twin does not hold them already (its
-        last call's results); None: the twin's. Returns (prev, x̂1, x̂2, q1c, evaluations, ζ, u, θd, e_kθ, ŝ_q, w, V,
+        last call's results); None: the twin's. Returns (prev, x̂1, x̂2, q1c, evaluations, ζ, u, θd, e_kθ, ŝ_q, w, V (1,),
         ĉ, P̂, ĉ̇, P̂̇ of the next sample, status: 0 stepped, 1 held off the sliding surface, 2 a non-finite
         P̂, not realised), fresh arrays (views of one copy).
         """
@@ -358,20 +368,12 @@ class LinksTwin(_Twin):
         if estimate is not None:
             self._Wa_c[:] = estimate[0]
             self._Wa_P[:] = estimate[1]
-        np.concatenate((prev, q21, v21, a2, u), out=self._Wa_in)
-        if tau_s is not None:
-            self._Wa_tau[:] = tau_s
-        np.concatenate((x1h, x2h), out=self._Wa_x)
-        np.concatenate((ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q), out=self._Wa_R)
+        self._load(self._Wa_head, prev, q21, v21, a2, u, tau_s, x1h, x2h, ref)
         count = self.lib.fsl_adaptive_law(self.handle, obs_twin.handle, self._Wap, tau_s is not None)
         b, a = self._Wa_base, self._Wa_a
         rn = self._Y.shape[1]
-        C = self._Wa[:22 * n + 2].copy()
         E = self._Wa[b:].copy()
-        o = 17 * n + 1
-        return (C[:4 * n], C[9 * n:10 * n], C[10 * n:11 * n], C[11 * n:12 * n], count, float(C[12 * n]),
-                C[o:o + n], C[o + n:o + 2 * n], C[o + 2 * n:o + 3 * n], C[o + 3 * n:o + 4 * n], C[o + 4 * n:o + 5 * n],
-                float(C[22 * n + 1]), E[:a], E[a:a + rn], E[a + rn:2 * a + rn], E[2 * a + rn:2 * a + 2 * rn],
+        return (*self._results(self._Wa, count), E[:a], E[a:a + rn], E[a + rn:2 * a + rn], E[2 * a + rn:2 * a + 2 * rn],
                 int(E[-1]))
 
     def theta_derivatives(self, ref, q1, v1, q2, v2, mass: bool = False, regressor: bool = False):
