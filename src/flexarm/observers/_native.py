@@ -364,7 +364,6 @@ class LinksTwin(_Twin):
         ĉ, P̂, ĉ̇, P̂̇ of the next sample, status: 0 stepped, 1 held off the sliding surface, 2 a non-finite
         P̂, not realised), fresh arrays (views of one copy).
         """
-        n = self.n
         if estimate is not None:
             self._Wa_c[:] = estimate[0]
             self._Wa_P[:] = estimate[1]
