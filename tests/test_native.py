@@ -459,13 +459,21 @@ def test_the_cache_key_covers_the_headers_a_kernel_includes(tmp_path):
 
 
 def test_every_kernel_source_finds_its_shared_header():
-    """The package's kernels that include the shared model header find it where the compiler will (the source's
-    own folder), so it ships as package data next to them."""
+    """The package's kernels find the shared headers they include (the model builder; the split Pinocchio passes
+    of the law and observer kernels) where the compiler will, and the headers ship as package data."""
+    from pathlib import Path
+
+    import tomllib
+
     from flexarm.control import _native_laws
     from flexarm.observers import _native as _native_observers
 
-    for source in (_native.SOURCE, _native_laws.SOURCE, _native_observers.SOURCE):
-        assert [h.name for h in native.local_includes(source)] == ["_pinocchio_model.hpp"]
+    both = ["_pinocchio_model.hpp", "_pinocchio_split.hpp"]
+    for source, headers in ((_native.SOURCE, ["_pinocchio_model.hpp"]), (_native_laws.SOURCE, both),
+                            (_native_observers.SOURCE, both)):
+        assert [h.name for h in native.local_includes(source)] == headers
+    pyproject = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    assert set(both) <= set(pyproject["tool"]["setuptools"]["package-data"]["flexarm"])
 
 
 def test_build_all_starts_the_largest_source_first_and_reports_in_registration_order(monkeypatch, tmp_path):

@@ -27,9 +27,12 @@ otherwise be instantiated for ``VectorXd`` (``aba``, ``crba``): that is the inst
 ``libpinocchio_default`` ships, declared ``extern`` under ``PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION``; (3)
 gets the joint torque regressor from the library through the header's declaration (the template is
 ``inline``, which an ``extern template`` does not keep the compiler from instantiating). The plant step
-went from ~185 s to ~27 s, the law kernels from ~245 s to ~37 s (medians of two builds). The headers a
-source includes with quotes are part of its cache key (:func:`local_includes`): editing the shared header
-rebuilds its kernels.
+went from ~185 s to ~27 s, the law kernels from ~245 s to ~37 s (medians of two builds). A second shared
+header, ``_pinocchio_split.hpp``, holds Pinocchio's ABA, RNEA and joint torque regressor split at the
+configuration (the same statements, instantiated for the eight 1-DOF joint types only; it copies
+``bodyRegressor`` instead of including ``pinocchio/algorithm/regressor.hpp``, which alone took a kernel's
+build from ~35 s to ~90 s). The headers a source includes with quotes are part of its cache key
+(:func:`local_includes`): editing a shared header rebuilds its kernels.
 """
 
 from __future__ import annotations
