@@ -461,9 +461,8 @@ def test_the_cache_key_covers_the_headers_a_kernel_includes(tmp_path):
 def test_every_kernel_source_finds_its_shared_header():
     """The package's kernels find the shared headers they include (the model builder; the split Pinocchio passes
     of the law and observer kernels) where the compiler will, and the headers ship as package data."""
+    import re
     from pathlib import Path
-
-    import tomllib
 
     from flexarm.control import _native_laws
     from flexarm.observers import _native as _native_observers
@@ -472,8 +471,8 @@ def test_every_kernel_source_finds_its_shared_header():
     for source, headers in ((_native.SOURCE, ["_pinocchio_model.hpp"]), (_native_laws.SOURCE, both),
                             (_native_observers.SOURCE, both)):
         assert [h.name for h in native.local_includes(source)] == headers
-    pyproject = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
-    assert set(both) <= set(pyproject["tool"]["setuptools"]["package-data"]["flexarm"])
+    data = re.search(r'^"flexarm" = \[(.*?)\]', (Path(__file__).parents[1] / "pyproject.toml").read_text(), re.M)
+    assert data is not None and set(both) <= set(re.findall(r'"([^"]+)"', data.group(1)))
 
 
 def test_build_all_starts_the_largest_source_first_and_reports_in_registration_order(monkeypatch, tmp_path):
