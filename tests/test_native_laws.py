@@ -7,6 +7,7 @@ ReferenceSample.shifted) to round-off.
 
 from __future__ import annotations
 
+import copy
 import warnings
 
 import numpy as np
@@ -266,9 +267,8 @@ def test_two_pass_slotine_li_regressor_equals_the_three_pass_one(case):
 
 
 def test_copies_share_no_stale_constants_and_pickles_drop_the_kernel(case, lib):
-    """frozen() (a copy with zero gains) and the law alternate on the frame they share: each call rewrites the
-    constants the other changed, so both stay the Python path's; a law restored from its pickling state finds
-    its kernel again."""
+    """frozen() (a copy with zero gains) and the law alternate, each on its own frame (the copy makes its own at its
+    first call): both stay the Python path's; a law restored from its pickling state finds its kernel again."""
     _, plant, ref = case
     fast = AdaptiveController.default(plant, sample_time=T, reference=ref)
     slow = AdaptiveController.default(plant, sample_time=T, reference=ref)
@@ -318,3 +318,26 @@ def test_the_reordered_path_equals_the_old_formulas(case, law_cls, monkeypatch):
     np.testing.assert_allclose(u_new, u_old, rtol=0, atol=1e-12 * np.abs(u_old).max())
     dd_new, dd_old = (np.array([lg["ddq2d"] for lg in logs]) for logs in (logs_new, logs_old))
     np.testing.assert_allclose(dd_new, dd_old, rtol=0, atol=1e-10 * np.abs(dd_old).max())
+
+
+@pytest.mark.parametrize("law_cls", [AdaptiveController, RobustController])
+def test_each_law_keeps_its_own_outputs(case, lib, law_cls):
+    """A compiled step writes into its law's own frame and the law's logs are views of it (valid until the law's
+    next call; the simulator copies them at once): a copy makes its own frame at its first call, so two laws
+    alternating on different states keep their own torques and logs, which equal the Python path's."""
+    _, plant, ref = case
+    law = law_cls.default(plant, sample_time=T, reference=ref)
+    other, slow = copy.copy(law), copy.copy(law)
+    slow.native = False
+    mine, theirs = _states(plant, ref, 5, seed=21), _states(plant, ref, 5, seed=22)
+    for each, samples in ((law, mine), (other, theirs), (slow, mine)):
+        each.reset(samples[0][0], samples[0][1], samples[0][2])
+    for (t, y, r), (_, y_other, _) in zip(mine, theirs, strict=True):
+        u = law(t, y, r)
+        logged = {k: np.array(v) for k, v in law.internals().items()}
+        u_other = other(t, y_other, r)
+        assert not np.array_equal(u, u_other)
+        np.testing.assert_array_equal(u, slow(t, y, r))  # unchanged by the other law's call
+        _same_logs([{k: np.array(v) for k, v in law.internals().items()}], [logged])
+        _same_logs([logged], [{k: np.array(v) for k, v in slow.internals().items()}])
+    assert law._frames[1] is not other._frames[1]

@@ -46,10 +46,11 @@ _UNDECIDED = object()
 
 
 def native_frame(law, kernel, step: str) -> _native_laws.Frame:
-    """``law``'s own input frame of the compiled ``step`` (made on first use, again for another kernel)."""
+    """``law``'s own frame of the compiled ``step`` (made on first use, again for another kernel, and for a copy
+    of the law at its first call: the frame holds the law's outputs, which two laws must not share)."""
     f = law.__dict__.get("_frames")
-    if f is None or f[0] is not kernel:
-        f = law._frames = (kernel, _native_laws.Frame(kernel.input_sizes[step]))
+    if f is None or f[0] is not kernel or f[2] != id(law):  # (a copy carries its original's id: it cannot be its own)
+        f = law._frames = (kernel, _native_laws.Frame(kernel.input_sizes[step], kernel.output_sizes[step]), id(law))
     return f[1]
 
 

@@ -131,10 +131,7 @@ class LawKernel:
                  "hinf": (18 * n + 3 * n * n, 4 * n),
                  "rigid": (6 * n + 4 * n * n, 2 * n)}
         self.input_sizes = {key: size_in for key, (size_in, _) in sizes.items()}
-        self._out = {}
-        for key, (_, size_out) in sizes.items():
-            buf_out = np.empty(size_out)
-            self._out[key] = (buf_out, buf_out.ctypes.data)
+        self.output_sizes = {key: size_out for key, (_, size_out) in sizes.items()}
 
     def link_regressor(self, q, v, a, v_ref) -> np.ndarray:
         """Y_1 (n, r + n) of :meth:`FlexibleJointArm.link_regressor` (trusted float64 (n,) inputs)."""
@@ -150,49 +147,54 @@ class LawKernel:
         self.lib.fl_link_jet(self.handle, *(x.ctypes.data for x in args), a1.ctypes.data, j1.ctypes.data)
         return a1, j1
 
+    # Each step writes its outputs into ``frame.out`` and returns that array: the frame is its law's own (see
+    # flexarm.control._common.native_frame), so views of it stay the law's until its next call; what the law
+    # keeps beyond that (its torque, its estimates) it copies.
     def adaptive(self, frame: Frame, eden: float) -> np.ndarray:
-        """One analytic :class:`AdaptiveController` step on ``frame`` (layout in ``_laws.cpp``): a fresh
-        (6n + 2 size + n r1 + 2,) array."""
-        out, p_out = self._out["adaptive"]
-        self.lib.fl_adaptive(self.handle, frame.ptr, eden, p_out)
-        return out.copy()
+        """One analytic :class:`AdaptiveController` step on ``frame`` (layout in ``_laws.cpp``): ``frame.out``
+        (6n + 2 size + n r1 + 2,)."""
+        self.lib.fl_adaptive(self.handle, frame.ptr, eden, frame.out_ptr)
+        return frame.out
 
     def robust(self, frame: Frame, h: float) -> np.ndarray:
-        """One analytic :class:`RobustController` step on ``frame``: a fresh (14n + 2 r1 + 2,) array."""
-        out, p_out = self._out["robust"]
-        self.lib.fl_robust(self.handle, frame.ptr, h, p_out)
-        return out.copy()
+        """One analytic :class:`RobustController` step on ``frame``: ``frame.out`` (14n + 2 r1 + 2,)."""
+        self.lib.fl_robust(self.handle, frame.ptr, h, frame.out_ptr)
+        return frame.out
 
     def hinf(self, frame: Frame, feedback: int, robust: int, gravity: int) -> np.ndarray:
-        """One :class:`FlexibleHinf` step on ``frame``: u, q2d, s_m, t_robust, a fresh (4n,) array."""
-        out, p_out = self._out["hinf"]
-        self.lib.fl_hinf(self.handle, frame.ptr, feedback, robust, gravity, p_out)
-        return out.copy()
+        """One :class:`FlexibleHinf` step on ``frame``: ``frame.out`` (4n,): u, q2d, s_m, t_robust."""
+        self.lib.fl_hinf(self.handle, frame.ptr, feedback, robust, gravity, frame.out_ptr)
+        return frame.out
 
     def rigid(self, frame: Frame, measured: bool) -> np.ndarray:
-        """One :class:`RigidHinf`/:class:`RigidH2` step on ``frame``: u, s, a fresh (2n,) array."""
-        out, p_out = self._out["rigid"]
-        self.lib.fl_rigid(self.handle, frame.ptr, 1 if measured else 0, p_out)
-        return out.copy()
+        """One :class:`RigidHinf`/:class:`RigidH2` step on ``frame``: ``frame.out`` (2n,): u, s."""
+        self.lib.fl_rigid(self.handle, frame.ptr, 1 if measured else 0, frame.out_ptr)
+        return frame.out
 
 
 class Frame:
-    """One law's input buffer of one compiled step (``buf``, its address ``ptr``): the law writes the per-sample
-    entries every call and the constant ones (gains, bounds, the models' parameters) through :meth:`constants`,
-    which rewrites a segment only when the law or one of its objects changed (compared by identity: a gain
-    reassigned, ``frozen()``'s zero gains, another law sharing the frame).
+    """One law's buffers of one compiled step: the input ``buf`` (address ``ptr``) and the output ``out``
+    (``out_ptr``), which the step rewrites at every call. The law writes the per-sample inputs every call and the
+    constant ones (gains, bounds, the models' parameters) through :meth:`constants`, which rewrites a segment only
+    when the law or one of its objects changed (compared by identity: a gain reassigned); ``views`` holds what the
+    law reads of ``out`` (made once).
 
     Parameters
     ----------
     size : int
         Length of the step's input (``LawKernel.input_sizes``).
+    size_out : int
+        Length of its output (``LawKernel.output_sizes``).
     """
 
-    __slots__ = ("_segments", "buf", "ptr")
+    __slots__ = ("_segments", "buf", "out", "out_ptr", "ptr", "views")
 
-    def __init__(self, size: int):
+    def __init__(self, size: int, size_out: int = 0):
         self.buf = np.empty(size)
         self.ptr = self.buf.ctypes.data
+        self.out = np.zeros(size_out)
+        self.out_ptr = self.out.ctypes.data
+        self.views = None
         self._segments: dict[int, tuple] = {}
 
     def constants(self, owner, start: int, items: tuple) -> None:

@@ -330,15 +330,17 @@ class AdaptiveController(LinkMotorLaw):
             frame.constants(self, m, (self.gain_full, lam, self.kd1, self.kd2, jmod.stiffness, jmod.link_damping,
                                       plant.rotor_inertia, plant.stiffness, self.ks_min, self.T))
             buf[-1] = 1.0 if own else 0.0
-            out = kernel.adaptive(frame, self._eps_den(t))
+            out = kernel.adaptive(frame, self._eps_den(t))  # (the frame's buffer: this law's until its next call)
             if finite_sum(out[:n]):  # else the Python path reports the non-finite input (or returns the same)
-                q2d, dq2d, ddq2d, s1, s2 = out[n:6 * n].reshape(5, n)
-                end = 6 * n + p.size + n * kernel.r1
-                self._log = self._lyapunov(t, q1, q2, ref.q, q2d, s1, s2, parts=(out[-2], out[-1]) if own else None)
+                if frame.views is None:  # u, q2d, dq2d, ddq2d, s1, s2, the next P̂, V_s, V_e
+                    end = 6 * n + p.size + n * kernel.r1
+                    frame.views = (*out[:6 * n].reshape(6, n), out[end:end + p.size], out[..., -2], out[..., -1])
+                u, q2d, dq2d, ddq2d, s1, s2, p_next, Vs, Ve = frame.views
+                self._log = self._lyapunov(t, q1, q2, ref.q, q2d, s1, s2, parts=(Vs, Ve) if own else None)
                 self._log.update(P_hat=p[self.unk], Ks_hat=p[self.i_ks], q2d=q2d, dq2d=dq2d,  # (index arrays: copies)
                                  ddq2d=ddq2d, s1=s1, s2=s2)
-                self.p_hat = out[end:end + p.size]  # P̂ + T Γ rate, K̂s projected
-                return out[:n]
+                self.p_hat = p_next.copy()  # P̂ + T Γ rate, K̂s projected
+                return u.copy()
         ks, pl = p[self.i_ks], p[self.i_link]
         jm, dm = p[self.i_motor][:n], p[self.i_motor][n:]
         gk, gl = self.gain_full[self.i_ks], self.gain_full[self.i_link]
@@ -398,7 +400,8 @@ class AdaptiveController(LinkMotorLaw):
 
     # ------------------------------------------------------------------ Lyapunov function (3.3.5)
     def _lyapunov(self, t, q1, q2, q1d, q2d, s1, s2, parts=None) -> dict:
-        """V (3.3.5) and its parts; ``parts`` = (V_s, V_e) when the compiled step formed them (same sums)."""
+        """V (3.3.5) and its parts; ``parts`` = (V_s, V_e), 0-d arrays, when the compiled step formed them (same
+        sums)."""
         plant = self.truth
         if parts is None:  # the sums in the order of the compiled step (vdot, dot_cols)
             Ks = plant.stiffness
@@ -413,6 +416,8 @@ class AdaptiveController(LinkMotorLaw):
             ep = (self.p_true - self.p_hat)[self.unk]
             on = g > 0
             Vp = 0.5 * float(np.sum(ep[on] ** 2 / g[on]))
+        if parts is not None:
+            return {"V": np.array(Vs + Ve + Vp), "V_s": parts[0], "V_e": parts[1], "V_p": np.array(Vp)}
         return {"V": np.array(Vs + Ve + Vp), "V_s": np.array(Vs), "V_e": np.array(Ve), "V_p": np.array(Vp)}
 
     def desired_regressor(self, t, y, ref):

@@ -367,7 +367,7 @@ class RigidHinf(Law):
             frame = native_frame(self, kernel, "rigid")
             np.concatenate((q1, v1, ref.q, ref.dq, ref.ddq), out=frame.buf[:5 * n])
             frame.constants(self, 5 * n, (link.K, link.Ge, link.Gv, self.J_add, self.D))
-            out = kernel.rigid(frame, self.evaluate_at == "measured")
+            out = kernel.rigid(frame, self.evaluate_at == "measured").copy()
             if finite_sum(out[:n]):  # else the Python path reports the non-finite input (or returns the same)
                 self._last = {"s": out[n:]}
                 return out[:n]
@@ -611,7 +611,7 @@ class FlexibleHinf(Law):
             frame.constants(self, 9 * n, (link.K, link.Ge, link.Gv, m.rotor_inertia, m.motor_damping, m.stiffness,
                                           m.link_damping, self.kp, self.rho_J, self.rho_D, self.rho_K, self.phi))
             out = kernel.hinf(frame, _FEEDBACK.index(self.feedback), _ROBUST_CODES.index(self.robust),
-                              GRAVITY_FORMS.index(self.gravity))
+                              GRAVITY_FORMS.index(self.gravity)).copy()
             if finite_sum(out[:n]):  # else the Python path reports the non-finite input (or returns the same)
                 self._last = {"q2d": out[n:2 * n], "s_m": out[2 * n:3 * n], "t_robust": out[3 * n:]}
                 return out[:n]

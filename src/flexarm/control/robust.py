@@ -325,15 +325,17 @@ class RobustController(LinkMotorLaw):
         buf[m:m + 3] = d, self.delta(t + h), self.delta(t + -h)
         frame.constants(self, m + 3, (plant.rotor_inertia, plant.stiffness))
         buf[-1] = 1.0 if own else 0.0
-        out = kernel.robust(frame, h)
+        out = kernel.robust(frame, h)  # (the frame's buffer: its views are this law's until its next call)
         if not finite_sum(out[:n]):  # the Python path reports the non-finite input (or returns the same torque)
             return None
-        u, q2d, dq2d, ddq2d, s1, s2, ks_hat, _, uk2, _ = out[:10 * n].reshape(10, n)  # (w, ξk2: in the allowance)
-        up1 = out[10 * n:10 * n + r1]
-        up2 = out[10 * n + 2 * r1:12 * n + 2 * r1]
-        self._finish(t, d, q1, q2, ref, q2d, dq2d, ddq2d, s1, s2, ks_hat, up1, up2, uk2, V=out[-2] if own else None,
-                     allow=float(out[-1]))
-        return u
+        if frame.views is None:  # u, q2d, dq2d, ddq2d, s1, s2, K̂s, U_k2 (rows 7, 9: w, ξk2), U_p1, U_p2, V, allowance
+            rows = out[:10 * n].reshape(10, n)
+            frame.views = (*(rows[k] for k in (0, 1, 2, 3, 4, 5, 6, 8)), out[10 * n:10 * n + r1],
+                           out[10 * n + 2 * r1:12 * n + 2 * r1], out[..., -2], out[..., -1])
+        u, q2d, dq2d, ddq2d, s1, s2, ks_hat, uk2, up1, up2, V, allow = frame.views
+        self._finish(t, d, q1, q2, ref, q2d, dq2d, ddq2d, s1, s2, ks_hat, up1, up2, uk2, V=V if own else None,
+                     allow=allow)
+        return u.copy()
 
     def _allowance(self, d, w, s1, xi1, xi2, xik2) -> float:
         """Σ_i ρ_i|ξ_i|δ/(|ξ_i| + δ) over the four robust pairs, each summed in order (as the compiled step)."""
@@ -343,10 +345,10 @@ class RobustController(LinkMotorLaw):
             (self.rho[self.i_ks], xik2)))
 
     def _finish(self, t, d, q1, q2, ref, q2d, dq2d, ddq2d, s1, s2, ks_hat, up1, up2, uk2, *, V=None, allow):
-        """The log: Lyapunov function (4.3.5) (``V`` when the compiled step formed it), its allowance and the
-        robust terms."""
-        self._log = self._lyapunov(t, q1, q2, ref.q, q2d, s1, s2) if V is None else {"V": np.array(float(V))}
-        self._log.update(V_allowance=np.array(allow), V_allowance_max=np.array(d * self.rho_sum), Ks_hat=ks_hat,
+        """The log: Lyapunov function (4.3.5) (``V``, a 0-d array, when the compiled step formed it), its allowance
+        (a float, or a 0-d array) and the robust terms; the compiled step's arrays are views of the law's frame."""
+        self._log = self._lyapunov(t, q1, q2, ref.q, q2d, s1, s2) if V is None else {"V": V}
+        self._log.update(V_allowance=np.asarray(allow), V_allowance_max=np.array(d * self.rho_sum), Ks_hat=ks_hat,
                          U_p1=up1, U_p2=up2, U_k1=ks_hat - self.p_bar[self.i_ks], U_k2=uk2, q2d=q2d, dq2d=dq2d,
                          ddq2d=ddq2d, s1=s1, s2=s2)
 
