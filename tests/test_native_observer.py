@@ -297,3 +297,28 @@ def test_a_non_finite_sample_ends_as_on_the_python_path(ch5_moves, sliding_kerne
         assert err_py is not None and "must be finite" in err_py[2] and (err_py[0] == 60 or fault == "step")
     else:
         assert err_py is None and np.isnan(u_py[60]).all() and np.isfinite(u_py[:60]).all()
+
+
+@pytest.mark.parametrize("law_name", ["tracking_observer", "tracking_adaptive"])
+def test_a_copy_between_samples_owns_the_observer_state(ch5_moves, sliding_kernels, law_name):
+    """A compiled sample keeps its results in one buffer of the twin and the observer's memory and estimate are
+    views of it, advanced in place by the next sample: a copy of the observer taken between samples owns its own
+    (``SlidingObserver.__getstate__`` copies them), so the law running on does not move it, and a copy of the law
+    with that observer then runs on as the law did, bit for bit."""
+    plant, ref = ch5_moves["scara2"]
+    law = registry.get(law_name).default(plant, sample_time=T, reference=ref)
+    res = simulate(plant, law, ref, sample_time=T, duration=0.06)
+    ys = [measurement(k * T, {s: res.y[s][k] for s in ("q2", "v2", "a2")}, "replay") for k in range(len(res.t))]
+    refs = [ref(k * T) for k in range(len(res.t))]
+    law.reset(0.0, ys[0], refs[0])
+    for k in range(30):
+        law(k * T, ys[k], refs[k])
+    assert law.observer._twin is not None
+    obs = copy.copy(law.observer)
+    kept = obs.memory().copy()
+    other = copy.deepcopy(law)  # (the law's own state; its observer replaced by the shallow copy below)
+    other.observer = obs
+    rest = [law(k * T, ys[k], refs[k]) for k in range(30, len(ys))]
+    np.testing.assert_array_equal(obs.memory(), kept)
+    again = [other(k * T, ys[k], refs[k]) for k in range(30, len(ys))]
+    assert np.array_equal(np.array(again), np.array(rest))

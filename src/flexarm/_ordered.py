@@ -11,6 +11,8 @@ the laws (``flexarm.control._common`` re-exports them) and the observers' link m
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 _accumulate = np.add.accumulate  # cumsum's ufunc: left-to-right running sums
@@ -33,3 +35,10 @@ def dot_cols(A: np.ndarray, x: np.ndarray) -> np.ndarray:
 def vdot(a: np.ndarray, b: np.ndarray) -> float:
     """``a @ b`` (both (k,)) summed left to right (a cumulative sum), the order the compiled kernels use."""
     return float(_accumulate(a * b)[-1])
+
+
+def finite_sum(x: np.ndarray) -> bool:
+    """True when the sum of ``x`` is finite (every entry finite, unless the sum overflows): the compiled steps'
+    torque test. A compiled step does not check its inputs; on a non-finite torque the law redoes the sample on
+    its Python path, which reports a non-finite input (NonFiniteError naming it) as before."""
+    return math.isfinite(sum(x.tolist()))

@@ -4,13 +4,13 @@ model-predicted link motion) or digital (backward differences)."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from flexarm._ordered import dot_cols as dot_cols  # re-exported: neutral, the observers use them too
 from flexarm._ordered import dot_rows as dot_rows
+from flexarm._ordered import finite_sum as finite_sum
 from flexarm._ordered import vdot as vdot
 from flexarm.control import _native_laws
 from flexarm.errors import ConfigError
@@ -188,11 +188,6 @@ def shift(ref: ReferenceSample, dt: float) -> tuple[np.ndarray, np.ndarray, np.n
         (ref.ddq + c1 * ref.d3q) + c2 * ref.d4q
 
 
-def finite_sum(x: np.ndarray) -> bool:
-    """True when the sum of ``x`` is finite (every entry finite, unless the sum overflows): the compiled steps'
-    torque test. A compiled step does not check its inputs; on a non-finite torque the law redoes the sample on
-    its Python path, which reports a non-finite input (NonFiniteError naming it) as before."""
-    return math.isfinite(sum(x.tolist()))
 
 
 class BackwardDifference:

@@ -74,7 +74,6 @@ from flexarm.control._common import (
     check_sample_time,
     dot_cols,
     dot_rows,
-    finite_sum,
     gain,
 )
 from flexarm.control.tracking_design import tracking_design
@@ -604,11 +603,12 @@ class ObserverTracking(_Tracking):
         obs.u_prev = np.array(self._u_held, dtype=float)
         zi = obs._zi  # (the torque filter's state before this sample, for a redo)
         tau_s = obs._filtered_spring_torque(y)
-        prev, x1h, x2h, q1c, count, zeta, u, th, ek, s, w, V, Y = twin.observer_law(
-            obs_twin, obs._prev, y.q2, y.v2, y.a2, obs.u_prev, tau_s, obs.x1_hat, obs.x2_hat, ref, self.adaptive)
-        if not finite_sum(u):  # nothing of this sample kept: the Python path redoes it
+        res = twin.observer_law(obs_twin, obs._prev, y.q2, y.v2, y.a2, obs.u_prev, tau_s, obs.x1_hat, obs.x2_hat, ref,
+                                self.adaptive)
+        if res is None:  # a non-finite torque, nothing of this sample kept: the Python path redoes it
             obs._zi = zi
             return None
+        prev, x1h, x2h, q1c, count, zeta, u, th, ek, s, w, V, Y = res
         self._keep_sample(obs, obs_twin, prev, x1h, x2h, q1c, count, zeta, u)
         self._log = {"q1_hat": x1h, "v1_hat": x2h, "q1c": q1c, "theta_d": th, "e_ktheta": ek, "V": V}
         self._adapt(Y, s, w)
@@ -1086,12 +1086,13 @@ class AdaptiveObserverTracking(ObserverTracking):
         obs.u_prev = np.array(self._u_held, dtype=float)
         zi = obs._zi
         tau_s = obs._filtered_spring_torque(y)
-        prev, x1h, x2h, q1c, count, zeta, u, th, ek, _, _, V, c, P, dc, dP, status = twin.adaptive_law(
-            obs_twin, obs._prev, y.q2, y.v2, y.a2, obs.u_prev, tau_s, obs.x1_hat, obs.x2_hat, ref, handover)
-        if not finite_sum(u):  # (as ObserverTracking._compiled_sample; the twin's P̂ pushed again next time)
+        res = twin.adaptive_law(obs_twin, obs._prev, y.q2, y.v2, y.a2, obs.u_prev, tau_s, obs.x1_hat, obs.x2_hat, ref,
+                                handover)
+        if res is None:  # (as ObserverTracking._compiled_sample; the twin's P̂ pushed again next time)
             obs._zi = zi
             self._twin_estimate = None
             return None
+        prev, x1h, x2h, q1c, count, zeta, u, th, ek, _, _, V, c, P, dc, dP, status = res
         self._keep_sample(obs, obs_twin, prev, x1h, x2h, q1c, count, zeta, u)
         log = {"q1_hat": x1h, "v1_hat": x2h, "q1c": q1c, "theta_d": th, "e_ktheta": ek, "V": V,
                "P_hat": self.P_hat}  # (P̂ and σ̂ of this sample: arrays never written in place)

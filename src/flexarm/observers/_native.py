@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from flexarm import native
+from flexarm._ordered import finite_sum
 
 ABI_VERSION = 5  # 5: the models cross as flexarm.native.model_arrays, not serialised
 WHAT = "sliding observer and tracking kernels"
@@ -271,7 +272,8 @@ class LinksTwin(_Twin):
     def observer_law(self, obs_twin, prev, q21, v21, a2, u, tau_s, x1h, x2h, ref, regressor: bool):
         """One sample of ObserverTracking with its observer's update (``obs_twin``, an :class:`ObserverTwin`
         synced with the observer's LinkModel) from the observer's memory (prev (4n), x̂1, x̂2) and the motor
-        sample. Returns (prev, x̂1, x̂2, q1c, evaluations, ζ, u, θd, e_kθ, ŝ_q, w, V (1,), Y_d or None)."""
+        sample. Returns (prev, x̂1, x̂2, q1c, evaluations, ζ, u, θd, e_kθ, ŝ_q, w, V (1,), Y_d or None) (see
+        :meth:`_results`), or None when the torque is not finite."""
         n = self.n
         W = self._Wo
         if W is None:
@@ -279,10 +281,12 @@ class LinksTwin(_Twin):
             self._Wo = W = np.zeros(27 * n + 2 + n * rn + n * n)
             self._Wop = W.ctypes.data
             self._Wo_head = W[:17 * n + 1]
+            self._Wo_kept = self._result_buffer()
             self._Wo_Y = W[22 * n + 2:22 * n + 2 + n * rn].reshape(n, rn)
         self._load(self._Wo_head, prev, q21, v21, a2, u, tau_s, x1h, x2h, ref)
         count = self.lib.fsl_observer_law(self.handle, obs_twin.handle, self._Wop, tau_s is not None, int(regressor))
-        return (*self._results(W, count), self._Wo_Y.copy() if regressor else None)
+        res = self._results(W, count, self._Wo_kept)
+        return None if res is None else (*res, self._Wo_Y.copy() if regressor else None)
 
     _PLACEHOLDER = np.zeros(1)
 
@@ -294,15 +298,27 @@ class LinksTwin(_Twin):
         np.concatenate((prev, q21, v21, a2, u, u if tau_s is None else tau_s, x1h, x2h, x1h, self._PLACEHOLDER,
                         ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q), out=head)
 
-    def _results(self, W, count):
-        """(prev, x̂1, x̂2, q1c, evaluations, ζ, u, θd, e_kθ, ŝ_q, w, V) of an observer-law sample from its workspace
-        ``W``: views of one copy, V as a (1,) array."""
+    def _result_buffer(self):
+        """The copy of an observer-law workspace's results (its first 22n + 2 entries) that :meth:`_results` keeps
+        from sample to sample, and its views (made once): prev, x̂1, x̂2, q1c, u, θd, e_kθ, ŝ_q, w, V (1,)."""
         n = self.n
-        C = W[:22 * n + 2].copy()
+        C = np.zeros(22 * n + 2)
         o = 17 * n + 1
-        return (C[:4 * n], C[9 * n:10 * n], C[10 * n:11 * n], C[11 * n:12 * n], count, float(C[12 * n]),
-                C[o:o + n], C[o + n:o + 2 * n], C[o + 2 * n:o + 3 * n], C[o + 3 * n:o + 4 * n], C[o + 4 * n:o + 5 * n],
-                C[22 * n + 1:22 * n + 2])
+        return C, (C[:4 * n], C[9 * n:10 * n], C[10 * n:11 * n], C[11 * n:12 * n],
+                   *(C[o + k * n:o + (k + 1) * n] for k in range(5)), C[22 * n + 1:22 * n + 2])
+
+    def _results(self, W, count, kept):
+        """(prev, x̂1, x̂2, q1c, evaluations, ζ, u, θd, e_kθ, ŝ_q, w, V (1,)) of an observer-law sample from its
+        workspace ``W``, or None when its torque is not finite (``kept`` left as it was: nothing of the sample
+        kept). The arrays are views of ``kept``, which the next finite sample rewrites (the observer's memory and
+        estimate advance in place, the logged values are the loop's copies), but u, a fresh array."""
+        n = self.n
+        o = 17 * n + 1
+        if not finite_sum(W[o:o + n]):
+            return None
+        C, v = kept
+        C[:] = W[:22 * n + 2]
+        return (*v[:4], count, float(C[12 * n]), C[o:o + n].copy(), *v[5:])
 
     def push(self, links) -> None:
         """Push the realised π and D of ``links`` now, changed or not (:meth:`sync` pushes on a change only;
@@ -351,6 +367,7 @@ class LinksTwin(_Twin):
         self._Wa = W = np.zeros(base + 2 * a + 2 * rn + 1)
         self._Wap = W.ctypes.data
         self._Wa_head = W[:17 * n + 1]
+        self._Wa_kept = self._result_buffer()
         self._Wa_c, self._Wa_P = W[base:base + a], W[base + a:base + a + rn]
         self._Wa_base, self._Wa_a = base, a
 
@@ -362,18 +379,20 @@ class LinksTwin(_Twin):
         ``estimate`` = (ĉ, P̂) of this sample (σ̂ or P̂, and P̂) when the twin does not hold them already (its
         last call's results); None: the twin's. Returns (prev, x̂1, x̂2, q1c, evaluations, ζ, u, θd, e_kθ, ŝ_q, w, V (1,),
         ĉ, P̂, ĉ̇, P̂̇ of the next sample, status: 0 stepped, 1 held off the sliding surface, 2 a non-finite
-        P̂, not realised), fresh arrays (views of one copy).
+        P̂, not realised) (see :meth:`_results`; the estimates fresh arrays), or None when the torque is not finite.
         """
         if estimate is not None:
             self._Wa_c[:] = estimate[0]
             self._Wa_P[:] = estimate[1]
         self._load(self._Wa_head, prev, q21, v21, a2, u, tau_s, x1h, x2h, ref)
         count = self.lib.fsl_adaptive_law(self.handle, obs_twin.handle, self._Wap, tau_s is not None)
+        res = self._results(self._Wa, count, self._Wa_kept)
+        if res is None:
+            return None
         b, a = self._Wa_base, self._Wa_a
         rn = self._Y.shape[1]
-        E = self._Wa[b:].copy()
-        return (*self._results(self._Wa, count), E[:a], E[a:a + rn], E[a + rn:2 * a + rn], E[2 * a + rn:2 * a + 2 * rn],
-                int(E[-1]))
+        E = self._Wa[b:].copy()  # (fresh: the law compares its estimates by identity)
+        return (*res, E[:a], E[a:a + rn], E[a + rn:2 * a + rn], E[2 * a + rn:2 * a + 2 * rn], int(E[-1]))
 
     def theta_derivatives(self, ref, q1, v1, q2, v2, mass: bool = False, regressor: bool = False):
         """(θd, θ̇d, θ̈d, s, e, M̂ or None, Y_d or None) at (q1, v1, q2, v2) for the reference sample ``ref``,

@@ -399,9 +399,12 @@ class SlidingObserver(StateObserver):
         return twin
 
     def __getstate__(self):
-        """Copies and pickles leave the compiled twin behind (the copy builds its own when it runs)."""
+        """Copies and pickles leave the compiled twin behind (the copy builds its own when it runs) and own their
+        memory and estimate (a compiled law sample advances them in place: views of its kept results)."""
         state = self.__dict__.copy()
         state["_twin"], state["_twin_decided"] = None, False
+        for key in ("x1_hat", "x2_hat", "_prev", "q1c"):
+            state[key] = np.array(state[key])
         return state
 
     def _filtered_spring_torque(self, y: Measurement):
