@@ -289,7 +289,7 @@ struct SlotineLi {
     forward(model, w, zero, no_gravity);
     const int n = model.nv;
     for (int i = 0; i < n; ++i)
-      for (int k = 0; k < r; ++k) out[i * ld + k] = 0.0 - 0.0;  // (rows outside a body's support: 0 - 0)
+      for (int k = 0; k < r; ++k) out[i * ld + k] = 0.0;  // rows outside a body's support: Pinocchio's 0 - 0
     for (JointIndex i = (JointIndex)model.njoints - 1; i > 0; --i) {
       const std::vector<int>& cs = local[i];
       if (cs.empty()) continue;

@@ -188,8 +188,6 @@ def shift(ref: ReferenceSample, dt: float) -> tuple[np.ndarray, np.ndarray, np.n
         (ref.ddq + c1 * ref.d3q) + c2 * ref.d4q
 
 
-
-
 class BackwardDifference:
     """Digital differentiation at the sample rate, ẋ(k) ≈ (x(k) - x(k-1)) / T (what the thesis did
     for q̇2d and q̈2d, section 3.5). Zero at the first sample. Exposes ``memory()``/``set_memory()`` for
