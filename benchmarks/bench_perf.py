@@ -419,7 +419,8 @@ def main(argv=None) -> list[dict]:
     if args.check or not args.quick:
         print()
         try:
-            bench_laws.main(["--rounds", str(args.rounds), *(["--check"] if args.check else [])])
+            # (each round replays every law once, ~1 s: at least bench_laws' own 11 rounds)
+            bench_laws.main(["--rounds", str(max(11, args.rounds)), *(["--check"] if args.check else [])])
             laws_ok = True
         except SystemExit as exc:  # bench_laws --check: 1 when a law is above its goal (listed above)
             laws_ok = exc.code in (0, None)
