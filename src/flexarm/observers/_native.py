@@ -36,9 +36,9 @@ from pathlib import Path
 import numpy as np
 
 from flexarm import native
-from flexarm._ordered import finite_sum
 
-ABI_VERSION = 5  # 5: the models cross as flexarm.native.model_arrays, not serialised
+ABI_VERSION = 6  # 5: the models cross as flexarm.native.model_arrays, not serialised; 6: the ch5 law samples
+# test their torque and copy their results into the kept buffer themselves
 WHAT = "sliding observer and tracking kernels"
 SOURCE = native.register(Path(__file__).with_name("_sliding.cpp"), abi=ABI_VERSION, what=WHAT)
 
@@ -72,11 +72,11 @@ def _declare(lib) -> None:
     lib.fsl_set_gains.restype = None
     lib.fsl_full_state.argtypes = [vp, vp]
     lib.fsl_full_state.restype = None
-    lib.fsl_observer_law.argtypes = [vp, vp, vp, i, i]
+    lib.fsl_observer_law.argtypes = [vp, vp, vp, i, i, vp]
     lib.fsl_observer_law.restype = i
     lib.fsl_set_adaptive.argtypes = [vp, i, vp, vp, vp, vp, d, vp, i, i, d, vp, vp, vp]
     lib.fsl_set_adaptive.restype = None
-    lib.fsl_adaptive_law.argtypes = [vp, vp, vp, i]
+    lib.fsl_adaptive_law.argtypes = [vp, vp, vp, i, vp]
     lib.fsl_adaptive_law.restype = i
 
 
@@ -284,8 +284,10 @@ class LinksTwin(_Twin):
             self._Wo_kept = self._result_buffer()
             self._Wo_Y = W[22 * n + 2:22 * n + 2 + n * rn].reshape(n, rn)
         self._load(self._Wo_head, prev, q21, v21, a2, u, tau_s, x1h, x2h, ref)
-        count = self.lib.fsl_observer_law(self.handle, obs_twin.handle, self._Wop, tau_s is not None, int(regressor))
-        res = self._results(W, count, self._Wo_kept)
+        kept = self._Wo_kept
+        count = self.lib.fsl_observer_law(self.handle, obs_twin.handle, self._Wop, tau_s is not None, int(regressor),
+                                          kept[2])
+        res = self._results(count, kept)
         return None if res is None else (*res, self._Wo_Y.copy() if regressor else None)
 
     _PLACEHOLDER = np.zeros(1)
@@ -299,26 +301,25 @@ class LinksTwin(_Twin):
                         ref.q, ref.dq, ref.ddq, ref.d3q, ref.d4q), out=head)
 
     def _result_buffer(self):
-        """The copy of an observer-law workspace's results (its first 22n + 2 entries) that :meth:`_results` keeps
-        from sample to sample, and its views (made once): prev, x̂1, x̂2, q1c, u, θd, e_kθ, ŝ_q, w, V (1,)."""
+        """The copy of an observer-law workspace's results (its first 22n + 2 entries) that the kernel writes after
+        a sample with a finite torque and :meth:`_results` hands out, its views (made once): prev, x̂1, x̂2, q1c,
+        u, θd, e_kθ, ŝ_q, w, V (1,), and its address."""
         n = self.n
         C = np.zeros(22 * n + 2)
         o = 17 * n + 1
         return C, (C[:4 * n], C[9 * n:10 * n], C[10 * n:11 * n], C[11 * n:12 * n],
-                   *(C[o + k * n:o + (k + 1) * n] for k in range(5)), C[22 * n + 1:22 * n + 2])
+                   *(C[o + k * n:o + (k + 1) * n] for k in range(5)), C[22 * n + 1:22 * n + 2]), C.ctypes.data
 
-    def _results(self, W, count, kept):
-        """(prev, x̂1, x̂2, q1c, evaluations, ζ, u, θd, e_kθ, ŝ_q, w, V (1,)) of an observer-law sample from its
-        workspace ``W``, or None when its torque is not finite (``kept`` left as it was: nothing of the sample
-        kept). The arrays are views of ``kept``, which the next finite sample rewrites (the observer's memory and
-        estimate advance in place, the logged values are the loop's copies), but u, a fresh array."""
-        n = self.n
-        o = 17 * n + 1
-        if not finite_sum(W[o:o + n]):
+    def _results(self, count, kept):
+        """(prev, x̂1, x̂2, q1c, evaluations, ζ, u, θd, e_kθ, ŝ_q, w, V (1,)) of an observer-law sample that
+        returned ``count``, or None when its torque was not finite (``count`` -1: the kernel then leaves
+        ``kept`` as it was, nothing of the sample kept). The arrays are views of ``kept``, which the next finite
+        sample rewrites (the observer's memory and estimate advance in place, the logged values are the loop's
+        copies), but u, a fresh array."""
+        if count < 0:
             return None
-        C, v = kept
-        C[:] = W[:22 * n + 2]
-        return (*v[:4], count, float(C[12 * n]), C[o:o + n].copy(), *v[5:])
+        C, v, _ = kept
+        return (*v[:4], count, float(C[12 * self.n]), v[4].copy(), *v[5:])
 
     def push(self, links) -> None:
         """Push the realised π and D of ``links`` now, changed or not (:meth:`sync` pushes on a change only;
@@ -385,8 +386,9 @@ class LinksTwin(_Twin):
             self._Wa_c[:] = estimate[0]
             self._Wa_P[:] = estimate[1]
         self._load(self._Wa_head, prev, q21, v21, a2, u, tau_s, x1h, x2h, ref)
-        count = self.lib.fsl_adaptive_law(self.handle, obs_twin.handle, self._Wap, tau_s is not None)
-        res = self._results(self._Wa, count, self._Wa_kept)
+        kept = self._Wa_kept
+        count = self.lib.fsl_adaptive_law(self.handle, obs_twin.handle, self._Wap, tau_s is not None, kept[2])
+        res = self._results(count, kept)
         if res is None:
             return None
         b, a = self._Wa_base, self._Wa_a

@@ -454,7 +454,7 @@ struct Links {
 
 extern "C" {
 
-int fso_abi_version() { return 5; }
+int fso_abi_version() { return 6; }
 
 // coef: (2m + 1, 6) rows (τ, τ², h00, h10, h01, h11) of the RK4 instants (the Python path's table)
 void* fso_create(const std::int64_t* ints, std::size_t n_ints, const double* reals, std::size_t n_reals, int n,
@@ -594,8 +594,10 @@ void fsl_full_state(void* h, double* W) {
 // One sample of ObserverTracking ((5.4.2), (5.4.8), (5.4.14), the logged V̂) on W: the observer's workspace
 // (12n + 1, Obs::update: memory and motor sample in, updated memory, q1c, ζ out), then R (5n) in, then out
 // u, θd, e_kθ, s, w (5n), V (1), Y_d (n (r + n), when want_Y); scratch θd's rows (5n), M (n²). Returns the
-// observer's rhs evaluations.
-int fsl_observer_law(void* hl, void* ho, double* W, int given_tau_s, int want_Y) {
+// observer's rhs evaluations, or -1 when an entry of u is not finite. With a finite u and kept non-null, the
+// first 22n + 2 entries of W (memory, sample, q1c, ζ, R and the outputs up to V) are copied to kept: the copy
+// the caller keeps from sample to sample (W itself is left as the sample wrote it either way).
+int fsl_observer_law(void* hl, void* ho, double* W, int given_tau_s, int want_Y, double* kept) {
   Links* l = static_cast<Links*>(hl);
   Obs* o = static_cast<Obs*>(ho);
   const int n = l->n;
@@ -623,6 +625,9 @@ int fsl_observer_law(void* hl, void* ho, double* W, int given_tau_s, int want_Y)
     s_o[i] = s[i];
   }
   *V = 0.5 * (((l->quad(M, s) + l->quad(M, w)) + l->weighted(ek, DmK4.data(), ek)) + l->weighted(d.data(), Ks.data(), d.data()));
+  for (int i = 0; i < n; ++i)
+    if (!std::isfinite(u[i])) return -1;
+  if (kept != nullptr) std::memcpy(kept, W, sizeof(double) * static_cast<std::size_t>(22 * n + 2));
   return count;
 }
 
@@ -665,11 +670,13 @@ void fsl_set_adaptive(void* h, int a, const double* B, const double* gamma, cons
 // and P̂ (r + n) of this sample, replaced by the next sample's; out ĉ̇ (a), P̂̇ (r + n) and a status (0: stepped;
 // 1: held, the observer off its sliding surface; 2: stepped to a non-finite P̂, not realised). After a finite
 // step the twin's inertias and D are those of the new P̂ (π realised as LinkModel.set does, fsl_set_links), for
-// the next sample. Returns the observer's rhs evaluations.
-int fsl_adaptive_law(void* hl, void* ho, double* W, int given_tau_s) {
+// the next sample. Returns the observer's rhs evaluations, or -1 for a non-finite torque (then no step is taken
+// and nothing is copied to kept; see fsl_observer_law).
+int fsl_adaptive_law(void* hl, void* ho, double* W, int given_tau_s, double* kept) {
   Links* l = static_cast<Links*>(hl);
   const int n = l->n, r = l->r, rn = r + n, a = l->na;
-  const int count = fsl_observer_law(hl, ho, W, given_tau_s, 1);
+  const int count = fsl_observer_law(hl, ho, W, given_tau_s, 1, kept);
+  if (count < 0) return count;
   const double *x1h = W + 9 * n, *q1c = W + 11 * n;
   const double* out = W + 17 * n + 1;  // u, θd, e_kθ, ŝ_q, w (n each), V, Y_d
   const double *s = out + 3 * n, *w = out + 4 * n, *Y = out + 5 * n + 1;
