@@ -8,6 +8,8 @@ step ``simulate`` picks, 1 kHz control):
   * PD + gravity compensation (``PDGravity``) on scara2 (Cartesian square of 5.7) and on the flexible
     panda (septic joint move of ``bench_sim``);
   * the chapter 5 motor-only sliding-observer law (``ch5.working_law``, ObserverTracking) on scara2;
+  * the rigid chapter 6 H∞ law's default (``RigidHinf.default``, link feedback) on the flexible panda: a
+    compiled loop kernel (``rigid_hinf``), so "RTF compiled" is the whole rollout in C, its logged s included;
   * the chapter 3 adaptive law (``AdaptiveController``, link + motor feedback) on the flexible panda.
 
 Columns:
@@ -79,6 +81,7 @@ import flexarm as fa
 import flexarm.scenarios.ch3 as ch3
 import flexarm.scenarios.ch5 as c5
 from flexarm.control import PDGravity
+from flexarm.control.hinf import RigidHinf
 from flexarm.flexjoint import thesis, with_drives
 from flexarm.scenarios.baselines import flexible_panda, serial_chain
 from flexarm.signals import ReferenceSample
@@ -103,6 +106,8 @@ def cases(quick: bool = False):
     if quick:
         return
     yield "scara2 ch5 obs", scara, lambda: c5.working_law(scara, sample_time=T), square, T
+    # the rigid chapter-6 H∞ law's default (link feedback), a compiled loop kernel since this round
+    yield "panda ch6 H∞", panda, lambda: RigidHinf.default(panda, sample_time=T, reference=move), move, T
     # the ch. 3 panda scenario as the project defines it (``ch3.panda_adaptive``: 0.5 ms; at 1 ms this law
     # diverges), one round trip
     sc = ch3.panda(True, repetitions=1)

@@ -13,6 +13,7 @@ import pytest
 
 import flexarm as fa
 from flexarm.control import MotorPD, PDGravity, RigidComputedTorque
+from flexarm.control.hinf import RigidHinf
 from flexarm.flexjoint import thesis, with_drives
 from flexarm.sim import ClosedLoop, Sensors, simulate, simulate_batch
 from flexarm.sim.kernel import CHUNK, Kernel, compiled_law, sample_grid
@@ -54,6 +55,11 @@ def _laws(plant, ref, T):
     ct = specs.get("computed_torque").default(plant, sample_time=T, reference=ref)
     yield "computed_torque", ct
     yield "computed_torque(link)", RigidComputedTorque(plant, kp=ct.kp, kv=ct.kv, feedback="link")
+    yield "h2_rigid", specs.get("h2_rigid").default(plant, sample_time=T, reference=ref)
+    hinf = specs.get("hinf_rigid").default(plant, sample_time=T, reference=ref)
+    yield "hinf_rigid", hinf
+    # (6.3.12) as printed, M0, C0, G0 along the reference: it need not hold with the default's gains
+    yield "hinf_rigid(reference)", RigidHinf(plant, hinf.design, evaluate_at="reference")
 
 
 def _same(a, b):
@@ -61,15 +67,23 @@ def _same(a, b):
     np.testing.assert_array_equal(a.u, b.u)
     np.testing.assert_array_equal(a.ee, b.ee)
     assert a.meta["status"] == b.meta["status"] and a.meta.get("divergence") == b.meta.get("divergence")
+    assert a.internals.keys() == b.internals.keys()  # what the law logs (the chapter-6 laws' s), NaN rows too
+    for key in a.internals:
+        np.testing.assert_array_equal(a.internals[key], b.internals[key], err_msg=key)
 
 
 def test_every_stock_law_offers_a_kernel_its_subclasses_do_not(arms):
     _, plant, ref = arms[1]
     for name, law in _laws(plant, ref, 1e-3):
         kernel = law.compiled()
-        assert kernel is not None and kernel.kernel in ("motor_pd", "pd_gravity", "computed_torque"), name
+        assert kernel is not None and kernel.kernel in ("motor_pd", "pd_gravity", "computed_torque",
+                                                        "rigid_hinf"), name
         assert all(np.shape(g) == (plant.n,) for g in kernel.gains)
+        assert all(np.shape(m) == (plant.n, plant.n) for m in kernel.matrices)
         assert _python_twin(law).compiled() is None
+        if isinstance(law, RigidHinf):  # logs s = ė + K e, as the Python law; native=False: the Python law
+            assert kernel.logs == ("s",) and kernel.evaluate_at == law.evaluate_at
+            assert RigidHinf(plant, law.design, native=False).compiled() is None
 
 
 def test_a_compiled_rollout_equals_the_python_law_bit_for_bit(lib, arms):
@@ -83,9 +97,13 @@ def test_a_compiled_rollout_equals_the_python_law_bit_for_bit(lib, arms):
             fast = simulate(plant, law, ref, sample_time=T, on_divergence="return")
             slow = simulate(plant, _python_twin(law), ref, sample_time=T, on_divergence="return")
             # the registered defaults hold; link feedback through the spring with the motor design's gains
-            # need not (it diverges on scara2: the same sample in both paths)
-            assert fast.meta["status"] == "ok" or name.endswith("(link)"), (label, name)
+            # need not (it diverges on scara2: the same sample in both paths), nor the H∞ law along the reference
+            assert fast.meta["status"] == "ok" or name.endswith(("(link)", "(reference)")), (label, name)
             _same(fast, slow)
+            if isinstance(law, RigidHinf) and fast.meta["status"] == "ok":  # the logged s is the law's
+                r = ref(fast.t[-1])
+                s_end = fast.y["v1"][-1] - r.dq + law.link.K @ (fast.y["q1"][-1] - r.q)
+                np.testing.assert_allclose(fast.internals["s"][-1], s_end, rtol=1e-12, atol=1e-12)
 
 
 def test_the_rewritten_python_laws_equal_their_textbook_forms(arms):
@@ -149,7 +167,9 @@ def test_a_batch_of_compiled_laws_runs_whole_rollouts_and_equals_the_sequential_
     G = 1.0 if plant.gear_ratio is None else plant.gear_ratio
     base = fa.control.registry.get("pd_gravity").default(plant, sample_time=T, reference=ref)
     plants = [plant.perturbed(0.15, seed=s, only=("stiffness", "rotor_inertia")) for s in range(4)] + [plant]
-    makers = [lambda p: PDGravity(p, kp=base.kp, kv=base.kv)] * 4 + [lambda p: MotorPD(p, kp=2e5 / G, kv=2e3 / G)]
+    design = fa.control.registry.get("hinf_rigid").default(plant, sample_time=T, reference=ref).design
+    makers = [lambda p: PDGravity(p, kp=base.kp, kv=base.kv)] * 3 + [lambda p: RigidHinf(p, design)] \
+        + [lambda p: MotorPD(p, kp=2e5 / G, kv=2e3 / G)]  # (the H∞ law logs s: written by the kernel)
     for threads in (1, 2):
         laws = [make(p) for make, p in zip(makers, plants, strict=True)]
         loops = [ClosedLoop(p, c, ref, sample_time=T, sensors=Sensors()) for p, c in zip(plants, laws, strict=True)]

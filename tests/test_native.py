@@ -468,11 +468,12 @@ def test_every_kernel_source_finds_its_shared_header():
     from flexarm.observers import _native as _native_observers
 
     both = ["_pinocchio_model.hpp", "_pinocchio_split.hpp"]
-    for source, headers in ((_native.SOURCE, ["_pinocchio_model.hpp"]), (_native_laws.SOURCE, both),
+    rigid = "_rigid_hinf.hpp"  # the rigid chapter-6 step of the per-sample law kernel and of the loop
+    for source, headers in ((_native.SOURCE, ["_pinocchio_model.hpp", rigid]), (_native_laws.SOURCE, [*both, rigid]),
                             (_native_observers.SOURCE, both)):
         assert [h.name for h in native.local_includes(source)] == headers
     data = re.search(r'^"flexarm" = \[(.*?)\]', (Path(__file__).parents[1] / "pyproject.toml").read_text(), re.M)
-    assert data is not None and set(both) <= set(re.findall(r'"([^"]+)"', data.group(1)))
+    assert data is not None and {*both, rigid} <= set(re.findall(r'"([^"]+)"', data.group(1)))
 
 
 def test_build_all_starts_the_largest_source_first_and_reports_in_registration_order(monkeypatch, tmp_path):

@@ -105,8 +105,11 @@ class CompiledLaw:
         ``"motor_pd"``: u = g1 (q1d - q2) + g2 (q̇1d - q̇2);
         ``"pd_gravity"``: u = ((g1 (q1d - q2) + g2 (q̇1d - q̇2)) + g3 G(q1d)) + g4 (∂G/∂q(q1d) q̇1d), the
         mat-vec summed column by column from the left;
-        ``"computed_torque"``: a = (q̈1d - g2 (v - q̇1d)) - g1 (q - q1d), u = (RNEA(q, v, a) + g3 a) + g4 v.
-        G and RNEA are the plant's own rigid-body model (the law must use the plant's parameters).
+        ``"computed_torque"``: a = (q̈1d - g2 (v - q̇1d)) - g1 (q - q1d), u = (RNEA(q, v, a) + g3 a) + g4 v;
+        ``"rigid_hinf"``: the rigid chapter-6 law (6.2.12)/(6.3.12) + (6.2.19)/(6.3.19) of
+        :class:`~flexarm.control.hinf.RigidHinf` on (q1, q̇1), with D = g1 and ``matrices`` = (K, Ge, Gv,
+        J_add), logging s = ė + K e.
+        G, RNEA, M0, C0 are the plant's own rigid-body model (the law must use the plant's parameters).
     gains : tuple of four (n,) float arrays
         g1..g4 of the kernel (unused ones zero).
     feedback : "motor" or "link"
@@ -114,12 +117,22 @@ class CompiledLaw:
     model : object
         The model whose rigid-body dynamics the kernel's G / RNEA must equal (the simulator runs the kernel
         only when it is the plant's own model, else the Python law).
+    matrices : tuple of (n, n) float arrays
+        The kernel's matrix gains (``rigid_hinf``: K, Ge = T22⁻¹R⁻¹T21, Gv = T22⁻¹R⁻¹T22, J_add).
+    logs : tuple of str
+        The signals the kernel logs each sample, (n,) each: exactly what the law's ``internals`` returns (a law
+        that logs anything else runs in Python).
+    evaluate_at : "measured" or "reference"
+        Where ``rigid_hinf`` evaluates M0, C0, G0 and the damping term.
     """
 
     kernel: str
     gains: tuple
     feedback: str = "motor"
     model: object = None
+    matrices: tuple = ()
+    logs: tuple = ()
+    evaluate_at: str = "measured"
 
 
 class Law:

@@ -20,6 +20,7 @@
 
 #include "../_pinocchio_model.hpp"
 #include "../_pinocchio_split.hpp"
+#include "../_rigid_hinf.hpp"
 
 namespace {
 using Vec = Eigen::VectorXd;
@@ -111,15 +112,8 @@ void along(int n, double tau, const double* q1, const double* v1, const double* 
   }
 }
 
-// dot_rows: A @ x (A (m, k) row-major), each row summed left to right
-void dot_rows(int m, int k, const double* A, const double* x, double* out) {
-  for (int i = 0; i < m; ++i) {
-    const double* row = A + static_cast<std::ptrdiff_t>(i) * k;
-    double s = row[0] * x[0];
-    for (int j = 1; j < k; ++j) s = s + row[j] * x[j];
-    out[i] = s;
-  }
-}
+// dot_rows: A @ x (A (m, k) row-major), each row summed left to right (_rigid_hinf.hpp, shared with the loop)
+using flexarm::dot_rows;
 
 // dot_cols: A.T @ x (A (m, k) row-major), each column summed top to bottom
 void dot_cols(int m, int k, const double* A, const double* x, double* out) {
@@ -560,37 +554,15 @@ void fl_hinf(void* hd, const double* in, int feedback, int robust, int gravity, 
   }
 }
 
-
-// RigidHinf.torque (6.2.12)/(6.3.12) + (6.2.19)/(6.3.19), the matrix products summed in order (dot_rows).
+// RigidHinf.torque (6.2.12)/(6.3.12) + (6.2.19)/(6.3.19) (flexarm::rigid_hinf, _rigid_hinf.hpp).
 // in: q1, v1 (n each), reference q, q̇, q̈ (3n), K, Ge, Gv, J_add (n² each, row-major), D (n).
 // measured: 1 evaluates M, C, G at (q1, q̇1) and D q̇1, 0 at (q1d, q̇1d) and D q̇1d. out: u, s (n each).
 void fl_rigid(void* hd, const double* in, int measured, double* out) {
   Laws& L = *static_cast<Laws*>(hd);
   const int n = L.n;
-  const double *q1 = in, *v1 = in + n, *rq = in + 2 * n, *rdq = in + 3 * n, *rddq = in + 4 * n;
-  const double *K = in + 5 * n, *Ge = K + n * n, *Gv = Ge + n * n, *Ja = Gv + n * n, *D = Ja + n * n;
-  const double *q = measured ? q1 : rq, *v = measured ? v1 : rdq;
-  std::vector<double> e(n), de(n), a(n), b(n), x(n), y(n), c1(n), c2(n);
-  for (int i = 0; i < n; ++i) { e[i] = q1[i] - rq[i]; de[i] = v1[i] - rdq[i]; L.vq[i] = q[i]; L.vv[i] = v[i]; }
-  pinocchio::crba(L.model, L.data, CRef(L.vq));
-  L.data.M.triangularView<Eigen::StrictlyLower>() = L.data.M.transpose().triangularView<Eigen::StrictlyLower>();
-  Mat M = L.data.M;
-  for (int i = 0; i < n; ++i)
-    for (int j = 0; j < n; ++j) M(i, j) = M(i, j) + Ja[i * n + j];
-  const Mat C = pinocchio::computeCoriolisMatrix(L.model, L.data, L.vq, L.vv);
-  dot_rows(n, n, K, de.data(), a.data());
-  dot_rows(n, n, K, e.data(), b.data());
-  for (int i = 0; i < n; ++i) { x[i] = rddq[i] - a[i]; y[i] = rdq[i] - b[i]; }
-  dot_rows(n, n, M.data(), x.data(), c1.data());
-  dot_rows(n, n, C.data(), y.data(), c2.data());
-  const Vec& G = pinocchio::computeGeneralizedGravity(L.model, L.data, L.vq);
-  dot_rows(n, n, Ge, e.data(), x.data());
-  dot_rows(n, n, Gv, de.data(), y.data());
-  for (int i = 0; i < n; ++i) {
-    const double tau1 = ((c1[i] + c2[i]) + G[i]) + D[i] * v[i];
-    out[i] = tau1 + -(x[i] + y[i]);
-    out[n + i] = de[i] + b[i];
-  }
+  const double* K = in + 5 * n;
+  flexarm::rigid_hinf(L.model, L.data, n, in, in + n, in + 2 * n, in + 3 * n, in + 4 * n, K, K + n * n,
+                      K + 2 * n * n, K + 3 * n * n, K + 4 * n * n, measured != 0, L.vq, L.vv, out, out + n);
 }
 
 }  // extern "C"

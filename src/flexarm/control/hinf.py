@@ -66,6 +66,7 @@ from flexarm.control.hinf_design import HinfDesign
 from flexarm.dynamics import RigidArm
 from flexarm.errors import ConfigError
 from flexarm.flexjoint.model import FlexibleJointArm
+from flexarm.protocols import CompiledLaw
 from flexarm.signals import Measurement
 
 ROBUST_FORMS = ("boundary", "sign", "none")
@@ -391,6 +392,20 @@ class RigidHinf(Law):
 
     def internals(self):
         return self._last
+
+    def compiled(self) -> CompiledLaw | None:
+        """The simulator's ``rigid_hinf`` kernel (the whole rollout in C, s logged there, bitwise this law's
+        ``__call__``): K, T22⁻¹R⁻¹T21, T22⁻¹R⁻¹T22, J_add and D = D + Dm on the model's rigid-body dynamics, which
+        the simulator takes only when it is the plant's own (``model=self``: this law's ``arm``). None with
+        ``native=False``, for continuous joints and for a subclass that changes the law (RigidH2 only picks
+        the structure and the design)."""
+        if type(self) not in (RigidHinf, RigidH2) or not getattr(self, "native", True) \
+                or self.arm.model.nq != self.n:
+            return None
+        link = self.link
+        return CompiledLaw("rigid_hinf", (self.D, *(np.zeros(self.n),) * 3), model=self,
+                           matrices=(link.K, link.Ge, link.Gv, self.J_add), logs=("s",),
+                           evaluate_at=self.evaluate_at)
 
 
 class RigidH2(RigidHinf):

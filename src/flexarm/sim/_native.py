@@ -35,7 +35,8 @@ from flexarm import native
 from flexarm.errors import ConfigError
 from flexarm.native import enabled  # re-exported: FLEXARM_NATIVE=0 disables the step
 
-ABI_VERSION = 6  # 6: the model crosses as flexarm.native.model_arrays, not serialised
+ABI_VERSION = 7  # 6: the model crosses as flexarm.native.model_arrays, not serialised;
+# 7: the rigid chapter-6 law in the loop (fj_set_hinf_law)
 WHAT = "plant step"
 SOURCE = native.register(Path(__file__).with_name("_plant.cpp"), abi=ABI_VERSION, what=WHAT)
 
@@ -75,6 +76,8 @@ def _declare(lib) -> None:
     lib.fj_openmp.restype = i
     lib.fj_set_law.argtypes = [vp, i, i, vp, vp, vp, vp, vp, vp, vp]
     lib.fj_set_law.restype = i
+    lib.fj_set_hinf_law.argtypes = [vp, i] + [vp] * 9
+    lib.fj_set_hinf_law.restype = i
     lp = ctypes.POINTER(ctypes.c_long)
     lib.fj_run.argtypes = [vp, ctypes.c_long, ctypes.c_long, lp]
     lib.fj_run.restype = i
@@ -140,22 +143,34 @@ class NativePlant:
         self.lib.fj_set_law(self.handle, 0, 0, None, None, None, None, None, None, None)
         self._bound = self._law = None
 
-    def set_law(self, law, R: dict) -> None:
+    def set_law(self, law, R: dict, logs: dict | None = None) -> None:
         """Bind a compiled law (:class:`flexarm.protocols.CompiledLaw`) and the run's tabulated reference
         ``R`` ({"q", "dq", "ddq", ...}: (N, n) C-contiguous float64, the rows of the bound run) for
-        :meth:`run`."""
+        :meth:`run`; ``logs``: {name: (N, n) C-contiguous float64} for each signal in ``law.logs``, the rows the
+        kernel writes sample by sample."""
         n = self.n
         kind = LAW_KERNELS[law.kernel]
         gains = [np.ascontiguousarray(g, dtype=float) for g in law.gains]
         assert len(gains) == 4 and all(g.shape == (n,) for g in gains)
         refs = [R[key] for key in ("q", "dq", "ddq")]
         assert all(r.flags.c_contiguous and r.dtype == np.float64 and r.shape[1:] == (n,) for r in refs)
-        qoff = 2 * n if law.feedback == "motor" else 0
-        code = self.lib.fj_set_law(self.handle, kind, qoff, *(g.ctypes.data for g in gains),
-                                   *(r.ctypes.data for r in refs))
+        bufs = [logs[name] for name in law.logs] if law.logs else []
+        assert all(b.flags.c_contiguous and b.dtype == np.float64 and b.shape == refs[0].shape for b in bufs)
+        if law.kernel == "rigid_hinf":
+            mats = [np.ascontiguousarray(m, dtype=float) for m in law.matrices]
+            assert len(mats) == 4 and all(m.shape == (n, n) for m in mats) and law.logs == ("s",)
+            code = self.lib.fj_set_hinf_law(self.handle, int(law.evaluate_at == "measured"),
+                                            *(m.ctypes.data for m in mats), gains[0].ctypes.data,
+                                            *(r.ctypes.data for r in refs), bufs[0].ctypes.data)
+            gains = gains + mats
+        else:
+            assert not law.logs and not law.matrices
+            qoff = 2 * n if law.feedback == "motor" else 0
+            code = self.lib.fj_set_law(self.handle, kind, qoff, *(g.ctypes.data for g in gains),
+                                       *(r.ctypes.data for r in refs))
         if code != 0:  # not reached: the kinds and offsets are ours
             raise ConfigError(f"the compiled loop refused the law kernel {law.kernel!r}")
-        self._law = (gains, refs)  # keep them alive while bound
+        self._law = (gains, refs, bufs)  # keep them alive while bound
 
     def run(self, k0: int, k1: int) -> tuple[int, int]:
         """Samples k0 <= k < k1 of the bound run with the bound law, in C: U[k] by the law, then
@@ -198,7 +213,7 @@ class NativePlant:
 
 
 #: the compiled law kernels (:class:`flexarm.protocols.CompiledLaw` ``kernel``) and their codes in ``fj_set_law``
-LAW_KERNELS = {"motor_pd": 1, "pd_gravity": 2, "computed_torque": 3}
+LAW_KERNELS = {"motor_pd": 1, "pd_gravity": 2, "computed_torque": 3, "rigid_hinf": 4}
 
 #: what the compiled step returns when it refuses a substep count or step size (it then steps nothing)
 REFUSED = -2

@@ -18,6 +18,7 @@
 #include <pinocchio/algorithm/rnea-derivatives.hpp>
 
 #include "../_pinocchio_model.hpp"
+#include "../_rigid_hinf.hpp"
 
 namespace {
 using Vec = Eigen::VectorXd;
@@ -44,6 +45,12 @@ struct Plant {
   Eigen::MatrixXd dG;
   pinocchio::Data law_data;
   const double *Rq = nullptr, *Rdq = nullptr, *Rddq = nullptr;
+  // kind 4 (fj_set_hinf_law): K, Ge, Gv, J_add (n² each, row-major), where M0, C0, G0 are evaluated, and the
+  // rows of the logged s (rows, n; owned by the caller, or null: not logged)
+  std::vector<double> hinf;
+  bool measured = true;
+  double* S = nullptr;
+  Vec ls;
 
   // The compiled laws, each the same operations in the same order as its Python __call__ (bit-identical):
   //  1 MotorPD:      u = kp (q1d - q2) + kv (dq1d - v2)
@@ -51,6 +58,7 @@ struct Plant {
   //                  the mat-vec summed column by column, left to right (numpy's cumsum order)
   //  3 RigidComputedTorque: a = (ddq1d - kv (v - dq1d)) - kp (q - q1d),
   //                  u = (RNEA(q, v, a) + Jm a) + (D + Dm) v, (q, v) = (q2, v2) or (q1, v1)
+  //  4 RigidHinf / RigidH2: flexarm::rigid_hinf (_rigid_hinf.hpp) on (q1, v1), D = g1, s logged in S[k]
   void control(long k, const double* x, double* u) {
     const double* q1d = Rq + k * n;
     const double* dq1d = Rdq + k * n;
@@ -65,6 +73,11 @@ struct Plant {
         for (int i = 0; i < n; ++i) lt[i] = lt[i] + dG(i, j) * dq1d[j];
       for (int i = 0; i < n; ++i)
         u[i] = ((g1[i] * (q1d[i] - x[2 * n + i]) + g2[i] * (dq1d[i] - x[3 * n + i])) + g3[i] * G[i]) + g4[i] * lt[i];
+    } else if (law == 4) {
+      const double* H = hinf.data();
+      const std::size_t nn = static_cast<std::size_t>(n) * n;
+      flexarm::rigid_hinf(model, law_data, n, x, x + n, q1d, dq1d, Rddq + k * n, H, H + nn, H + 2 * nn, H + 3 * nn,
+                          g1.data(), measured, lq, lv, u, S != nullptr ? S + k * n : ls.data());
     } else {  // law == 3
       const double* ddq1d = Rddq + k * n;
       for (int i = 0; i < n; ++i) {
@@ -126,7 +139,7 @@ bool valid_steps(double h, std::int64_t m) { return m >= 1 && m <= FJ_MAX_SUBSTE
 
 extern "C" {
 
-int fj_abi_version() { return 6; }
+int fj_abi_version() { return 7; }
 
 std::int64_t fj_max_substeps() { return FJ_MAX_SUBSTEPS; }
 
@@ -239,14 +252,37 @@ int fj_set_law(void* h, int kind, int qoff, const double* g1, const double* g2, 
   if (kind < 0 || kind > 3 || (kind == 3 && qoff != 0 && qoff != 2 * n)) return FJ_REFUSED;
   p->law = kind;
   p->qoff = qoff;
+  p->S = nullptr;
   if (kind == 0) { p->Rq = p->Rdq = p->Rddq = nullptr; return 0; }
   for (auto pair : {std::make_pair(&p->g1, g1), std::make_pair(&p->g2, g2), std::make_pair(&p->g3, g3),
                     std::make_pair(&p->g4, g4)})
     *pair.first = pair.second ? Vec(Eigen::Map<const Vec>(pair.second, n)) : Vec(Vec::Zero(n));
-  for (Vec* w : {&p->lq, &p->lv, &p->la, &p->lu, &p->lt}) w->setZero(n);
+  for (Vec* w : {&p->lq, &p->lv, &p->la, &p->lu, &p->lt, &p->ls}) w->setZero(n);
   p->dG.setZero(n, n);
   p->law_data = pinocchio::Data(p->model);
   p->Rq = Rq; p->Rdq = Rdq; p->Rddq = Rddq;
+  return 0;
+}
+
+// Bind the rigid chapter-6 law (kind 4, Plant::control): K, Ge, Gv, J_add (n² each, row-major), D (n), measured
+// (1: M0, C0, G0 and D q̇ at the measured (q1, q̇1), 0: at the reference), the reference rows (q1d, q̇1d, q̈1d) and
+// S (rows, n): the rows of the logged s, written sample by sample (may be null). Returns 0.
+int fj_set_hinf_law(void* h, int measured, const double* K, const double* Ge, const double* Gv, const double* Ja,
+                    const double* D, const double* Rq, const double* Rdq, const double* Rddq, double* S) {
+  Plant* p = static_cast<Plant*>(h);
+  const int code = fj_set_law(h, 3, 0, D, nullptr, nullptr, nullptr, Rq, Rdq, Rddq);
+  if (code != 0) return code;
+  const std::size_t nn = static_cast<std::size_t>(p->n) * p->n;
+  p->hinf.assign(4 * nn, 0.0);
+  for (std::size_t k = 0; k < nn; ++k) {
+    p->hinf[k] = K[k];
+    p->hinf[nn + k] = Ge[k];
+    p->hinf[2 * nn + k] = Gv[k];
+    p->hinf[3 * nn + k] = Ja[k];
+  }
+  p->measured = measured != 0;
+  p->law = 4;
+  p->S = S;
   return 0;
 }
 

@@ -4,9 +4,9 @@ A Monte Carlo study or a gain sweep runs the same reference on many plants (or w
 Two ways, chosen once per batch:
 
 * every law a compiled kernel (:meth:`flexarm.protocols.Law.compiled`: motor PD, PD + gravity, rigid
-  computed torque): whole rollouts run in parallel, one C call (``fj_run_batch``) per stretch of
-  :data:`flexarm.sim.kernel.CHUNK` samples, the rollouts handed to ``threads`` OpenMP threads one at a time
-  (a thread on a loaded core simply takes fewer): no barrier per sample;
+  computed torque, the rigid chapter-6 laws): whole rollouts run in parallel, one C call (``fj_run_batch``)
+  per stretch of :data:`flexarm.sim.kernel.CHUNK` samples, the rollouts handed to ``threads`` OpenMP threads
+  one at a time (a thread on a loaded core simply takes fewer): no barrier per sample;
 * otherwise in lockstep: the B rollouts share one ReferenceSample per sample, and after the B kernels
   have each taken their sample (:meth:`flexarm.sim.kernel.Kernel.sample`: measurement, Python law) one C
   call (``fj_advance_batch``) steps all B compiled plants over the threads. Laws whose class offers the

@@ -173,6 +173,14 @@ class Recorder:
     def __init__(self, N: int):
         self.N, self.buffers = N, {}
 
+    def buffer(self, name: str, shape: tuple) -> np.ndarray:
+        """The (N, *shape) buffer of ``name`` (made NaN-filled on first use), for a compiled law that writes its
+        rows itself."""
+        buf = self.buffers.get(name)
+        if buf is None:
+            buf = self.buffers[name] = np.full((self.N, *shape), np.nan)
+        return buf
+
     def record(self, k: int, items) -> None:
         buffers = self.buffers
         for name, val in items:
@@ -189,13 +197,14 @@ class Recorder:
 def compiled_law(loop):
     """The law of ``loop`` as a compiled kernel the compiled plant runs with it (one C call per stretch of
     samples), or None: it needs the fast path (:func:`fast_path`), the compiled plant step, a law that offers
-    a kernel (:meth:`flexarm.protocols.Law.compiled`) and logs nothing, and, for a kernel with rigid-body
-    terms, the law's model being the plant's own (the kernel evaluates the plant's Pinocchio model)."""
-    if loop.native is None or not fast_path(loop) or logs_internals(loop.controller):
+    a kernel (:meth:`flexarm.protocols.Law.compiled`) and logs nothing or what the kernel logs (its ``logs``),
+    and, for a kernel with rigid-body terms, the law's model being the plant's own (the kernel evaluates the
+    plant's Pinocchio model)."""
+    if loop.native is None or not fast_path(loop):
         return None
     offer = getattr(loop.controller, "compiled", None)
     law = offer() if callable(offer) else None
-    if law is None:
+    if law is None or (logs_internals(loop.controller) and not law.logs):
         return None
     if law.model is not None and getattr(getattr(law.model, "arm", None), "model", None) is not loop.plant.arm.model:
         return None
@@ -252,8 +261,9 @@ class Kernel:
             self.advance = self._advance_python
         #: the law as a compiled kernel (None: the Python law every sample); bound with the reference
         self.compiled = compiled_law(loop)
-        if self.compiled is not None:
-            loop.native.set_law(self.compiled, grid.R)
+        if self.compiled is not None:  # (the signals it logs: rows of the run's internals, written in C)
+            logs = {name: self.internals.buffer(name, (n,)) for name in self.compiled.logs}
+            loop.native.set_law(self.compiled, grid.R, logs)
 
     @functools.cached_property
     def _cols(self) -> list:
