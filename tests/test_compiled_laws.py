@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 import flexarm as fa
+from flexarm.analysis import checked_law
 from flexarm.control import MotorPD, PDGravity, RigidComputedTorque
-from flexarm.control.hinf import RigidHinf
+from flexarm.control.hinf import FlexibleHinf, RigidHinf
 from flexarm.flexjoint import thesis, with_drives
 from flexarm.sim import ClosedLoop, Sensors, simulate, simulate_batch
 from flexarm.sim.kernel import CHUNK, Kernel, compiled_law, sample_grid
@@ -60,6 +61,13 @@ def _laws(plant, ref, T):
     yield "hinf_rigid", hinf
     # (6.3.12) as printed, M0, C0, G0 along the reference: it need not hold with the default's gains
     yield "hinf_rigid(reference)", RigidHinf(plant, hinf.design, evaluate_at="reference")
+    flexible, _ = checked_law("hinf_flexible", plant, sample_time=T, reference=ref)  # (the panda's is retuned)
+    yield "hinf_flexible", flexible
+    bounds = {"rotor_inertia": 0.1 * plant.rotor_inertia, "motor_damping": 0.1 * plant.motor_damping,
+              "stiffness": 0.1 * plant.stiffness}
+    for robust in ("sign", "boundary"):  # (6.4.6) with the robust terms, on the motor design's gains
+        yield f"hinf_flexible({robust}, link)", FlexibleHinf(plant, flexible.design, kp=flexible.kp, feedback="link",
+                                                             bounds=bounds, robust=robust)
 
 
 def _same(a, b):
@@ -77,13 +85,16 @@ def test_every_stock_law_offers_a_kernel_its_subclasses_do_not(arms):
     for name, law in _laws(plant, ref, 1e-3):
         kernel = law.compiled()
         assert kernel is not None and kernel.kernel in ("motor_pd", "pd_gravity", "computed_torque",
-                                                        "rigid_hinf"), name
+                                                        "rigid_hinf", "flexible_hinf"), name
         assert all(np.shape(g) == (plant.n,) for g in kernel.gains)
         assert all(np.shape(m) == (plant.n, plant.n) for m in kernel.matrices)
         assert _python_twin(law).compiled() is None
         if isinstance(law, RigidHinf):  # logs s = ė + K e, as the Python law; native=False: the Python law
-            assert kernel.logs == ("s",) and kernel.evaluate_at == law.evaluate_at
+            assert kernel.logs == ("s",) and kernel.options == (int(law.evaluate_at == "measured"),)
             assert RigidHinf(plant, law.design, native=False).compiled() is None
+        if isinstance(law, FlexibleHinf):
+            assert kernel.logs == ("q2d", "s_m", "t_robust")
+            assert FlexibleHinf(plant, law.design, kp=law.kp, native=False).compiled() is None
 
 
 def test_a_compiled_rollout_equals_the_python_law_bit_for_bit(lib, arms):
@@ -98,7 +109,7 @@ def test_a_compiled_rollout_equals_the_python_law_bit_for_bit(lib, arms):
             slow = simulate(plant, _python_twin(law), ref, sample_time=T, on_divergence="return")
             # the registered defaults hold; link feedback through the spring with the motor design's gains
             # need not (it diverges on scara2: the same sample in both paths), nor the H∞ law along the reference
-            assert fast.meta["status"] == "ok" or name.endswith(("(link)", "(reference)")), (label, name)
+            assert fast.meta["status"] == "ok" or name.endswith(("link)", "(reference)")), (label, name)
             _same(fast, slow)
             if isinstance(law, RigidHinf) and fast.meta["status"] == "ok":  # the logged s is the law's
                 r = ref(fast.t[-1])
@@ -168,8 +179,11 @@ def test_a_batch_of_compiled_laws_runs_whole_rollouts_and_equals_the_sequential_
     base = fa.control.registry.get("pd_gravity").default(plant, sample_time=T, reference=ref)
     plants = [plant.perturbed(0.15, seed=s, only=("stiffness", "rotor_inertia")) for s in range(4)] + [plant]
     design = fa.control.registry.get("hinf_rigid").default(plant, sample_time=T, reference=ref).design
-    makers = [lambda p: PDGravity(p, kp=base.kp, kv=base.kv)] * 3 + [lambda p: RigidHinf(p, design)] \
-        + [lambda p: MotorPD(p, kp=2e5 / G, kv=2e3 / G)]  # (the H∞ law logs s: written by the kernel)
+    flexible, _ = checked_law("hinf_flexible", plant, sample_time=T, reference=ref)
+    # (the H∞ laws log s, and q2d, s_m, t_robust: written by the kernels)
+    makers = [lambda p: PDGravity(p, kp=base.kp, kv=base.kv)] * 2 + [lambda p: RigidHinf(p, design)] \
+        + [lambda p: FlexibleHinf(p, flexible.design, kp=flexible.kp, feedback="motor", gravity="estimate")] \
+        + [lambda p: MotorPD(p, kp=2e5 / G, kv=2e3 / G)]
     for threads in (1, 2):
         laws = [make(p) for make, p in zip(makers, plants, strict=True)]
         loops = [ClosedLoop(p, c, ref, sample_time=T, sensors=Sensors()) for p, c in zip(plants, laws, strict=True)]

@@ -468,7 +468,7 @@ def test_every_kernel_source_finds_its_shared_header():
     from flexarm.observers import _native as _native_observers
 
     both = ["_pinocchio_model.hpp", "_pinocchio_split.hpp"]
-    rigid = "_rigid_hinf.hpp"  # the rigid chapter-6 step of the per-sample law kernel and of the loop
+    rigid = "_hinf_steps.hpp"  # the chapter-6 steps of the per-sample law kernel and of the loop
     for source, headers in ((_native.SOURCE, ["_pinocchio_model.hpp", rigid]), (_native_laws.SOURCE, [*both, rigid]),
                             (_native_observers.SOURCE, both)):
         assert [h.name for h in native.local_includes(source)] == headers

@@ -31,8 +31,8 @@ went from ~185 s to ~27 s, the law kernels from ~245 s to ~37 s (medians of two 
 header, ``_pinocchio_split.hpp``, holds Pinocchio's ABA, RNEA and joint torque regressor split at the
 configuration (the same statements, instantiated for the eight 1-DOF joint types only; it copies
 ``bodyRegressor`` instead of including ``pinocchio/algorithm/regressor.hpp``, which alone took a kernel's
-build from ~35 s to ~90 s). A third, ``_rigid_hinf.hpp``, holds the rigid chapter-6 step, which the law
-kernel runs per sample and the plant step inside its loop (one statement sequence, the same bits). The
+build from ~35 s to ~90 s). A third, ``_hinf_steps.hpp``, holds the chapter-6 steps, which the law kernel
+runs per sample and the plant step inside its loop (one statement sequence each, the same bits). The
 headers a source includes with quotes are part of its cache key
 (:func:`local_includes`): editing a shared header rebuilds its kernels.
 """

@@ -107,11 +107,15 @@ class CompiledLaw:
         mat-vec summed column by column from the left;
         ``"computed_torque"``: a = (q̈1d - g2 (v - q̇1d)) - g1 (q - q1d), u = (RNEA(q, v, a) + g3 a) + g4 v;
         ``"rigid_hinf"``: the rigid chapter-6 law (6.2.12)/(6.3.12) + (6.2.19)/(6.3.19) of
-        :class:`~flexarm.control.hinf.RigidHinf` on (q1, q̇1), with D = g1 and ``matrices`` = (K, Ge, Gv,
-        J_add), logging s = ė + K e.
+        :class:`~flexarm.control.hinf.RigidHinf` on (q1, q̇1): ``matrices`` (K, Ge, Gv, J_add), ``gains`` (D,),
+        ``options`` (1: M0, C0, G0 at the measured state, 0: along the reference,), logging s = ė + K e;
+        ``"flexible_hinf"``: (6.4.3) + (6.4.6)/(6.4.13) of :class:`~flexarm.control.hinf.FlexibleHinf`:
+        ``matrices`` (K, Ge, Gv), ``gains`` (Jm, Dm, Ks, D0, K_p, ρ̄_J, ρ̄_D, ρ̄_K, φ), ``options`` (feedback
+        0 link / 1 motor, robust 0 none / 1 sign / 2 boundary, gravity 0 reference / 1 estimate), logging q2d,
+        s_m, t_robust.
         G, RNEA, M0, C0 are the plant's own rigid-body model (the law must use the plant's parameters).
-    gains : tuple of four (n,) float arrays
-        g1..g4 of the kernel (unused ones zero).
+    gains : tuple of (n,) float arrays
+        g1..g4 of the first three kernels (unused ones zero); the chapter-6 kernels' vectors.
     feedback : "motor" or "link"
         Whether (q, v) of ``computed_torque`` are the motor (q2, q̇2) or the link (q1, q̇1) signals.
     model : object
@@ -122,8 +126,8 @@ class CompiledLaw:
     logs : tuple of str
         The signals the kernel logs each sample, (n,) each: exactly what the law's ``internals`` returns (a law
         that logs anything else runs in Python).
-    evaluate_at : "measured" or "reference"
-        Where ``rigid_hinf`` evaluates M0, C0, G0 and the damping term.
+    options : tuple of int
+        The chapter-6 kernels' structural choices (see ``kernel``).
     """
 
     kernel: str
@@ -132,7 +136,7 @@ class CompiledLaw:
     model: object = None
     matrices: tuple = ()
     logs: tuple = ()
-    evaluate_at: str = "measured"
+    options: tuple = ()
 
 
 class Law:

@@ -20,7 +20,7 @@
 
 #include "../_pinocchio_model.hpp"
 #include "../_pinocchio_split.hpp"
-#include "../_rigid_hinf.hpp"
+#include "../_hinf_steps.hpp"
 
 namespace {
 using Vec = Eigen::VectorXd;
@@ -102,17 +102,10 @@ void shift(int n, const double* R, double dt, double* q, double* dq, double* ddq
   }
 }
 
-// derivatives_along's path: q1(τ), q̇1(τ)
-void along(int n, double tau, const double* q1, const double* v1, const double* a1, const double* j1, double* q,
-           double* v) {
-  const double c2 = std::pow(tau, 2.0) / 2, c3 = std::pow(tau, 3.0) / 6;
-  for (int i = 0; i < n; ++i) {
-    q[i] = ((q1[i] + tau * v1[i]) + c2 * a1[i]) + c3 * j1[i];
-    v[i] = (v1[i] + tau * a1[i]) + c2 * j1[i];
-  }
-}
+// derivatives_along's path: q1(τ), q̇1(τ) (_hinf_steps.hpp)
+using flexarm::along;
 
-// dot_rows: A @ x (A (m, k) row-major), each row summed left to right (_rigid_hinf.hpp, shared with the loop)
+// dot_rows: A @ x (A (m, k) row-major), each row summed left to right (_hinf_steps.hpp, shared with the loop)
 using flexarm::dot_rows;
 
 // dot_cols: A.T @ x (A (m, k) row-major), each column summed top to bottom
@@ -124,14 +117,11 @@ void dot_cols(int m, int k, const double* A, const double* x, double* out) {
   }
 }
 
-double sgn(double x) { return x > 0 ? 1.0 : (x < 0 ? -1.0 : (x == 0 ? 0.0 : x)); }
+using flexarm::sgn;  // numpy's sign (_hinf_steps.hpp)
 
-// desired_motor_trajectory (one joint): q2d - q1d and its derivatives
-void motor_w(double tau, double dtau, double ddtau, double Ks, double dKs, double ddKs, double* w) {
-  w[0] = tau / Ks;
-  w[1] = (dtau - w[0] * dKs) / Ks;
-  w[2] = ((ddtau - 2.0 * w[1] * dKs) - w[0] * ddKs) / Ks;
-}
+// desired_motor_trajectory (one joint): q2d - q1d and its derivatives (_hinf_steps.hpp)
+using flexarm::motor_w;
+
 // _common.vdot: Σ a_i b_i summed left to right
 double vdot(int n, const double* a, const double* b) {
   double s = a[0] * b[0];
@@ -465,7 +455,7 @@ void fl_robust(void* hd, const double* in, double h, double* out) {
 }
 
 
-// FlexibleHinf.torque (6.4.3) + (6.4.6)/(6.4.13), the matrix products summed in order (dot_rows).
+// FlexibleHinf.torque (6.4.3) + (6.4.6)/(6.4.13) (flexarm::flexible_hinf, _hinf_steps.hpp).
 // in: q1, v1, q2, v2 (n each; q1, v1 unread for motor feedback), reference rows (5n), K, Ge, Gv (n² each,
 // row-major), Jm, Dm, Ks, D0, kp, ρ̄_J, ρ̄_D, ρ̄_K, φ (n each).
 // flags: feedback 0 link / 1 motor, robust 0 none / 1 sign / 2 boundary, gravity 0 reference / 1 estimate.
@@ -473,88 +463,13 @@ void fl_robust(void* hd, const double* in, double h, double* out) {
 void fl_hinf(void* hd, const double* in, int feedback, int robust, int gravity, double* out) {
   Laws& L = *static_cast<Laws*>(hd);
   const int n = L.n;
-  const double *q1 = in, *v1 = in + n, *q2 = in + 2 * n, *v2 = in + 3 * n, *R = in + 4 * n;
-  const double *K = in + 9 * n, *Ge = K + n * n, *Gv = Ge + n * n, *Jm = Gv + n * n, *Dm = Jm + n, *Ks = Dm + n,
-               *D0 = Ks + n, *kp = D0 + n, *rJ = kp + n, *rD = rJ + n, *rK = rD + n, *phi = rK + n;
-  const double *rq = R, *rdq = R + n, *rddq = R + 2 * n, *r3 = R + 3 * n, *r4 = R + 4 * n;
-  double *u = out, *q2d = out + n, *smo = out + 2 * n, *to = out + 3 * n;
-  // motor_reference: τ_ff = RNEA(q, v, a) + D0 v along the reference, a = q̈1d + s q⃛1d + ½ s² q1d⁽⁴⁾
-  const double h = 1e-4;
-  const double taus[3] = {0.0, h, -h};
-  std::vector<double> f[3], qt(n), vt(n);
-  for (int s = 0; s < 3; ++s) {
-    const double ts = taus[s];
-    along(n, ts, rq, rdq, rddq, r3, qt.data(), vt.data());
-    for (int i = 0; i < n; ++i) { L.vq[i] = qt[i]; L.vv[i] = vt[i]; L.va[i] = (rddq[i] + ts * r3[i]) + 0.5 * ts * ts * r4[i]; }
-    const Vec& tq = pinocchio::rnea(L.model, L.data, L.vq, L.vv, L.va);
-    f[s].resize(n);
-    for (int i = 0; i < n; ++i) f[s][i] = tq[i] + D0[i] * vt[i];
-  }
-  std::vector<double> tau(n), mq(n), mdq(n), mddq(n), em1(n), em2(n), a(n), b(n), c(n), sm(n), dqrm(n), ddqrm(n),
-      e(n), de(n), Kde(n), Ke(n), W(n);
-  for (int i = 0; i < n; ++i) {
-    tau[i] = f[0][i];
-    const double dtau = (f[1][i] - f[2][i]) / (2 * h);
-    const double ddtau = ((f[1][i] - 2 * f[0][i]) + f[2][i]) / std::pow(h, 2.0);
-    double m[3];
-    motor_w(tau[i], dtau, ddtau, Ks[i], 0.0, 0.0, m);
-    mq[i] = rq[i] + m[0];
-    mdq[i] = rdq[i] + m[1];
-    mddq[i] = rddq[i] + m[2];
-    em1[i] = q2[i] - mq[i];
-    em2[i] = v2[i] - mdq[i];
-  }
-  dot_rows(n, n, K, em1.data(), a.data());
-  dot_rows(n, n, K, em2.data(), b.data());
-  for (int i = 0; i < n; ++i) {
-    sm[i] = em2[i] + a[i];
-    dqrm[i] = mdq[i] - a[i];
-    ddqrm[i] = mddq[i] - b[i];
-    e[i] = feedback == 0 ? q1[i] - rq[i] : em1[i];
-    de[i] = feedback == 0 ? v1[i] - rdq[i] : em2[i];
-  }
-  // M0, C0 at the reference (crba's upper triangle mirrored, as the Python binding returns it)
-  for (int i = 0; i < n; ++i) { L.vq[i] = rq[i]; L.vv[i] = rdq[i]; }
-  pinocchio::crba(L.model, L.data, CRef(L.vq));
-  L.data.M.triangularView<Eigen::StrictlyLower>() = L.data.M.transpose().triangularView<Eigen::StrictlyLower>();
-  Mat M0 = L.data.M;
-  Mat C0 = pinocchio::computeCoriolisMatrix(L.model, L.data, L.vq, L.vv);
-  dot_rows(n, n, K, de.data(), Kde.data());
-  dot_rows(n, n, K, e.data(), Ke.data());
-  dot_rows(n, n, M0.data(), Kde.data(), a.data());
-  dot_rows(n, n, C0.data(), Ke.data(), b.data());
-  dot_rows(n, n, Ge, e.data(), c.data());
-  std::vector<double> dd(n);
-  dot_rows(n, n, Gv, de.data(), dd.data());
-  for (int i = 0; i < n; ++i) W[i] = ((a[i] + b[i]) + c[i]) + dd[i];
-  for (int i = 0; i < n; ++i) {
-    double t = 0.0;
-    if (robust != 0) {
-      const double amp = (rJ[i] * std::fabs(ddqrm[i]) + rD[i] * std::fabs(dqrm[i])) + rK[i] * std::fabs(mq[i] - rq[i]);
-      double sw;
-      if (robust == 1) {
-        sw = sgn(sm[i]);
-      } else {
-        sw = sm[i] / phi[i];
-        if (!std::isnan(sw)) sw = sw < -1.0 ? -1.0 : (sw > 1.0 ? 1.0 : sw);
-      }
-      t = amp * sw;
-    }
-    to[i] = t;
-    u[i] = ((((Jm[i] * ddqrm[i] + Dm[i] * dqrm[i]) + tau[i]) - kp[i] * sm[i]) - W[i]) - t;
-    q2d[i] = mq[i];
-    smo[i] = sm[i];
-  }
-  if (gravity == 1) {
-    for (int i = 0; i < n; ++i) L.vq[i] = rq[i] + e[i];
-    const Vec g1 = pinocchio::computeGeneralizedGravity(L.model, L.data, L.vq);
-    for (int i = 0; i < n; ++i) L.vq[i] = rq[i];
-    const Vec& g0 = pinocchio::computeGeneralizedGravity(L.model, L.data, L.vq);
-    for (int i = 0; i < n; ++i) u[i] = (u[i] + g1[i]) - g0[i];
-  }
+  const double *R = in + 4 * n, *K = in + 9 * n;
+  flexarm::flexible_hinf(L.model, L.data, n, in, in + n, in + 2 * n, in + 3 * n, R, R + n, R + 2 * n, R + 3 * n,
+                         R + 4 * n, K, K + n * n, K + 2 * n * n, K + 3 * n * n, feedback, robust, gravity, L.vq, L.vv,
+                         L.va, out, out + n, out + 2 * n, out + 3 * n);
 }
 
-// RigidHinf.torque (6.2.12)/(6.3.12) + (6.2.19)/(6.3.19) (flexarm::rigid_hinf, _rigid_hinf.hpp).
+// RigidHinf.torque (6.2.12)/(6.3.12) + (6.2.19)/(6.3.19) (flexarm::rigid_hinf, _hinf_steps.hpp).
 // in: q1, v1 (n each), reference q, q̇, q̈ (3n), K, Ge, Gv, J_add (n² each, row-major), D (n).
 // measured: 1 evaluates M, C, G at (q1, q̇1) and D q̇1, 0 at (q1d, q̇1d) and D q̇1d. out: u, s (n each).
 void fl_rigid(void* hd, const double* in, int measured, double* out) {

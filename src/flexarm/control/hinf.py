@@ -41,6 +41,12 @@ Y_d2 = [diag(q̈_rm), diag(q̇_rm)] and Y_kd2 = diag(q2d - q1d) (sign of 6.5, no
 sgn(s_m,j) by sat(s_m,j/φ_j): under a zero-order hold the literal switch chatters at the sample rate with
 an amplitude of the whole bound (~10-30 N m here), the boundary layer trades it for a bounded error of
 order φ in s_m; ``robust="none"`` drops both terms.
+
+Compiled: each law's sample runs one call of the law kernel (``_native_laws``, ``native=True``), and in
+``simulate`` / ``simulate_batch`` the whole rollout runs as the simulator's compiled kernel (``compiled``:
+``rigid_hinf``, ``flexible_hinf``, the logged signals written in C) when the law's model is the plant's own.
+Both do the Python path's operations in the same order (``_hinf_steps.hpp``): the same bits
+(tests/test_native_laws.py, tests/test_compiled_laws.py).
 """
 
 from __future__ import annotations
@@ -403,9 +409,8 @@ class RigidHinf(Law):
                 or self.arm.model.nq != self.n:
             return None
         link = self.link
-        return CompiledLaw("rigid_hinf", (self.D, *(np.zeros(self.n),) * 3), model=self,
-                           matrices=(link.K, link.Ge, link.Gv, self.J_add), logs=("s",),
-                           evaluate_at=self.evaluate_at)
+        return CompiledLaw("rigid_hinf", (self.D,), model=self, matrices=(link.K, link.Ge, link.Gv, self.J_add),
+                           logs=("s",), options=(int(self.evaluate_at == "measured"),))
 
 
 class RigidH2(RigidHinf):
@@ -656,6 +661,20 @@ class FlexibleHinf(Law):
 
     def internals(self):
         return self._last
+
+    def compiled(self) -> CompiledLaw | None:
+        """The simulator's ``flexible_hinf`` kernel (the whole rollout in C, q2d, s_m and t_robust logged there,
+        bitwise this law's ``__call__``) on the model's rigid-body dynamics, which the simulator takes only when
+        the model is the plant itself. None with ``native=False``, for continuous joints and for a subclass."""
+        m = self.model
+        if type(self) is not FlexibleHinf or not getattr(self, "native", True) or m.arm.model.nq != self.n:
+            return None
+        link = self.link
+        return CompiledLaw("flexible_hinf", (m.rotor_inertia, m.motor_damping, m.stiffness, m.link_damping, self.kp,
+                                             self.rho_J, self.rho_D, self.rho_K, self.phi), model=m,
+                           matrices=(link.K, link.Ge, link.Gv), logs=("q2d", "s_m", "t_robust"),
+                           options=(_FEEDBACK.index(self.feedback), _ROBUST_CODES.index(self.robust),
+                                    GRAVITY_FORMS.index(self.gravity)))
 
 
 #: Velocity-gain ratios b = K_v T / Jm searched by :func:`motor_only_gains` (Jury's limit is b < 2).

@@ -36,7 +36,7 @@ from flexarm.errors import ConfigError
 from flexarm.native import enabled  # re-exported: FLEXARM_NATIVE=0 disables the step
 
 ABI_VERSION = 7  # 6: the model crosses as flexarm.native.model_arrays, not serialised;
-# 7: the rigid chapter-6 law in the loop (fj_set_hinf_law)
+# 7: the chapter-6 laws in the loop (fj_set_hinf_law)
 WHAT = "plant step"
 SOURCE = native.register(Path(__file__).with_name("_plant.cpp"), abi=ABI_VERSION, what=WHAT)
 
@@ -76,7 +76,7 @@ def _declare(lib) -> None:
     lib.fj_openmp.restype = i
     lib.fj_set_law.argtypes = [vp, i, i, vp, vp, vp, vp, vp, vp, vp]
     lib.fj_set_law.restype = i
-    lib.fj_set_hinf_law.argtypes = [vp, i] + [vp] * 9
+    lib.fj_set_hinf_law.argtypes = [vp, i, i, i, i] + [vp] * 9
     lib.fj_set_hinf_law.restype = i
     lp = ctypes.POINTER(ctypes.c_long)
     lib.fj_run.argtypes = [vp, ctypes.c_long, ctypes.c_long, lp]
@@ -151,20 +151,24 @@ class NativePlant:
         n = self.n
         kind = LAW_KERNELS[law.kernel]
         gains = [np.ascontiguousarray(g, dtype=float) for g in law.gains]
-        assert len(gains) == 4 and all(g.shape == (n,) for g in gains)
+        assert all(g.shape == (n,) for g in gains)
         refs = [R[key] for key in ("q", "dq", "ddq")]
         assert all(r.flags.c_contiguous and r.dtype == np.float64 and r.shape[1:] == (n,) for r in refs)
         bufs = [logs[name] for name in law.logs] if law.logs else []
         assert all(b.flags.c_contiguous and b.dtype == np.float64 and b.shape == refs[0].shape for b in bufs)
-        if law.kernel == "rigid_hinf":
-            mats = [np.ascontiguousarray(m, dtype=float) for m in law.matrices]
-            assert len(mats) == 4 and all(m.shape == (n, n) for m in mats) and law.logs == ("s",)
-            code = self.lib.fj_set_hinf_law(self.handle, int(law.evaluate_at == "measured"),
-                                            *(m.ctypes.data for m in mats), gains[0].ctypes.data,
-                                            *(r.ctypes.data for r in refs), bufs[0].ctypes.data)
-            gains = gains + mats
+        if law.kernel in CHAPTER6_LOGS:  # constants: the matrices, then the gain vectors, row-major
+            assert law.logs == CHAPTER6_LOGS[law.kernel]
+            consts = np.concatenate([np.ascontiguousarray(m, dtype=float).ravel() for m in law.matrices] + gains)
+            assert consts.size == (4 * n * n + n if kind == 4 else 3 * n * n + 9 * n)
+            refs += [R[key] for key in ("d3q", "d4q")]
+            assert all(r.flags.c_contiguous and r.dtype == np.float64 and r.shape[1:] == (n,) for r in refs)
+            opts = [int(o) for o in law.options] + [0] * (3 - len(law.options))
+            ptrs = [b.ctypes.data for b in bufs] + [None] * (3 - len(bufs))
+            code = self.lib.fj_set_hinf_law(self.handle, kind, *opts, consts.ctypes.data,
+                                            *(r.ctypes.data for r in refs), *ptrs)
+            gains = [consts]
         else:
-            assert not law.logs and not law.matrices
+            assert len(gains) == 4 and all(g.shape == (n,) for g in gains) and not law.logs and not law.matrices
             qoff = 2 * n if law.feedback == "motor" else 0
             code = self.lib.fj_set_law(self.handle, kind, qoff, *(g.ctypes.data for g in gains),
                                        *(r.ctypes.data for r in refs))
@@ -213,7 +217,9 @@ class NativePlant:
 
 
 #: the compiled law kernels (:class:`flexarm.protocols.CompiledLaw` ``kernel``) and their codes in ``fj_set_law``
-LAW_KERNELS = {"motor_pd": 1, "pd_gravity": 2, "computed_torque": 3, "rigid_hinf": 4}
+LAW_KERNELS = {"motor_pd": 1, "pd_gravity": 2, "computed_torque": 3, "rigid_hinf": 4, "flexible_hinf": 5}
+#: the chapter-6 kernels (``fj_set_hinf_law``) and the signals they log, in their order
+CHAPTER6_LOGS = {"rigid_hinf": ("s",), "flexible_hinf": ("q2d", "s_m", "t_robust")}
 
 #: what the compiled step returns when it refuses a substep count or step size (it then steps nothing)
 REFUSED = -2

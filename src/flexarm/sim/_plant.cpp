@@ -18,7 +18,7 @@
 #include <pinocchio/algorithm/rnea-derivatives.hpp>
 
 #include "../_pinocchio_model.hpp"
-#include "../_rigid_hinf.hpp"
+#include "../_hinf_steps.hpp"
 
 namespace {
 using Vec = Eigen::VectorXd;
@@ -45,12 +45,13 @@ struct Plant {
   Eigen::MatrixXd dG;
   pinocchio::Data law_data;
   const double *Rq = nullptr, *Rdq = nullptr, *Rddq = nullptr;
-  // kind 4 (fj_set_hinf_law): K, Ge, Gv, J_add (n² each, row-major), where M0, C0, G0 are evaluated, and the
-  // rows of the logged s (rows, n; owned by the caller, or null: not logged)
+  // kinds 4 and 5 (fj_set_hinf_law): their constants (see there), options, the reference's third and fourth
+  // derivatives (rows, n each) and the rows of what they log (rows, n each; owned by the caller)
   std::vector<double> hinf;
-  bool measured = true;
-  double* S = nullptr;
-  Vec ls;
+  int opt[3] = {0, 0, 0};
+  const double *R3 = nullptr, *R4 = nullptr;
+  double* S[3] = {nullptr, nullptr, nullptr};
+  Vec la2;
 
   // The compiled laws, each the same operations in the same order as its Python __call__ (bit-identical):
   //  1 MotorPD:      u = kp (q1d - q2) + kv (dq1d - v2)
@@ -58,7 +59,8 @@ struct Plant {
   //                  the mat-vec summed column by column, left to right (numpy's cumsum order)
   //  3 RigidComputedTorque: a = (ddq1d - kv (v - dq1d)) - kp (q - q1d),
   //                  u = (RNEA(q, v, a) + Jm a) + (D + Dm) v, (q, v) = (q2, v2) or (q1, v1)
-  //  4 RigidHinf / RigidH2: flexarm::rigid_hinf (_rigid_hinf.hpp) on (q1, v1), D = g1, s logged in S[k]
+  //  4 RigidHinf / RigidH2: flexarm::rigid_hinf (_hinf_steps.hpp) on (q1, v1), s logged
+  //  5 FlexibleHinf: flexarm::flexible_hinf (_hinf_steps.hpp) on (q1, v1, q2, v2), q2d, s_m, t_robust logged
   void control(long k, const double* x, double* u) {
     const double* q1d = Rq + k * n;
     const double* dq1d = Rdq + k * n;
@@ -77,7 +79,13 @@ struct Plant {
       const double* H = hinf.data();
       const std::size_t nn = static_cast<std::size_t>(n) * n;
       flexarm::rigid_hinf(model, law_data, n, x, x + n, q1d, dq1d, Rddq + k * n, H, H + nn, H + 2 * nn, H + 3 * nn,
-                          g1.data(), measured, lq, lv, u, S != nullptr ? S + k * n : ls.data());
+                          H + 4 * nn, opt[0] != 0, lq, lv, u, S[0] + k * n);
+    } else if (law == 5) {
+      const double* H = hinf.data();
+      const std::size_t nn = static_cast<std::size_t>(n) * n;
+      flexarm::flexible_hinf(model, law_data, n, x, x + n, x + 2 * n, x + 3 * n, q1d, dq1d, Rddq + k * n, R3 + k * n,
+                             R4 + k * n, H, H + nn, H + 2 * nn, H + 3 * nn, opt[0], opt[1], opt[2], lq, lv, la2, u,
+                             S[0] + k * n, S[1] + k * n, S[2] + k * n);
     } else {  // law == 3
       const double* ddq1d = Rddq + k * n;
       for (int i = 0; i < n; ++i) {
@@ -252,37 +260,43 @@ int fj_set_law(void* h, int kind, int qoff, const double* g1, const double* g2, 
   if (kind < 0 || kind > 3 || (kind == 3 && qoff != 0 && qoff != 2 * n)) return FJ_REFUSED;
   p->law = kind;
   p->qoff = qoff;
-  p->S = nullptr;
+  p->R3 = p->R4 = nullptr;
+  p->S[0] = p->S[1] = p->S[2] = nullptr;
   if (kind == 0) { p->Rq = p->Rdq = p->Rddq = nullptr; return 0; }
   for (auto pair : {std::make_pair(&p->g1, g1), std::make_pair(&p->g2, g2), std::make_pair(&p->g3, g3),
                     std::make_pair(&p->g4, g4)})
     *pair.first = pair.second ? Vec(Eigen::Map<const Vec>(pair.second, n)) : Vec(Vec::Zero(n));
-  for (Vec* w : {&p->lq, &p->lv, &p->la, &p->lu, &p->lt, &p->ls}) w->setZero(n);
+  for (Vec* w : {&p->lq, &p->lv, &p->la, &p->lu, &p->lt, &p->la2}) w->setZero(n);
   p->dG.setZero(n, n);
   p->law_data = pinocchio::Data(p->model);
   p->Rq = Rq; p->Rdq = Rdq; p->Rddq = Rddq;
   return 0;
 }
 
-// Bind the rigid chapter-6 law (kind 4, Plant::control): K, Ge, Gv, J_add (n² each, row-major), D (n), measured
-// (1: M0, C0, G0 and D q̇ at the measured (q1, q̇1), 0: at the reference), the reference rows (q1d, q̇1d, q̈1d) and
-// S (rows, n): the rows of the logged s, written sample by sample (may be null). Returns 0.
-int fj_set_hinf_law(void* h, int measured, const double* K, const double* Ge, const double* Gv, const double* Ja,
-                    const double* D, const double* Rq, const double* Rdq, const double* Rddq, double* S) {
+// Bind a chapter-6 law (Plant::control), its constants C (row-major), options and the reference rows (q1d, q̇1d,
+// q̈1d, q1d⁽³⁾, q1d⁽⁴⁾; rows of the bound run, n each) and the rows of what it logs (rows, n each, written
+// sample by sample; owned by the caller):
+//  kind 4 (rigid): C = K, Ge, Gv, J_add (n² each), D (n); o0 1: M0, C0, G0 and D q̇ at the measured (q1, q̇1),
+//    0: at the reference; logs s (L0);
+//  kind 5 (flexible): C = K, Ge, Gv (n² each), Jm, Dm, Ks, D0, kp, ρ̄_J, ρ̄_D, ρ̄_K, φ (n each); o0 feedback
+//    0 link / 1 motor, o1 robust 0 none / 1 sign / 2 boundary, o2 gravity 0 reference / 1 estimate; logs
+//    q2d, s_m, t_robust (L0, L1, L2).
+// Returns 0, or FJ_REFUSED for another kind or a missing log row buffer (nothing bound).
+int fj_set_hinf_law(void* h, int kind, int o0, int o1, int o2, const double* C, const double* Rq, const double* Rdq,
+                    const double* Rddq, const double* R3, const double* R4, double* L0, double* L1, double* L2) {
   Plant* p = static_cast<Plant*>(h);
-  const int code = fj_set_law(h, 3, 0, D, nullptr, nullptr, nullptr, Rq, Rdq, Rddq);
+  if ((kind != 4 && kind != 5) || L0 == nullptr || (kind == 5 && (L1 == nullptr || L2 == nullptr || R3 == nullptr ||
+                                                                 R4 == nullptr)))
+    return FJ_REFUSED;
+  const int code = fj_set_law(h, 3, 0, nullptr, nullptr, nullptr, nullptr, Rq, Rdq, Rddq);
   if (code != 0) return code;
-  const std::size_t nn = static_cast<std::size_t>(p->n) * p->n;
-  p->hinf.assign(4 * nn, 0.0);
-  for (std::size_t k = 0; k < nn; ++k) {
-    p->hinf[k] = K[k];
-    p->hinf[nn + k] = Ge[k];
-    p->hinf[2 * nn + k] = Gv[k];
-    p->hinf[3 * nn + k] = Ja[k];
-  }
-  p->measured = measured != 0;
-  p->law = 4;
-  p->S = S;
+  const std::size_t n = static_cast<std::size_t>(p->n);
+  const std::size_t size = kind == 4 ? 4 * n * n + n : 3 * n * n + 9 * n;
+  p->hinf.assign(C, C + size);
+  p->opt[0] = o0; p->opt[1] = o1; p->opt[2] = o2;
+  p->R3 = R3; p->R4 = R4;
+  p->S[0] = L0; p->S[1] = L1; p->S[2] = L2;
+  p->law = kind;
   return 0;
 }
 

@@ -4,7 +4,7 @@ A Monte Carlo study or a gain sweep runs the same reference on many plants (or w
 Two ways, chosen once per batch:
 
 * every law a compiled kernel (:meth:`flexarm.protocols.Law.compiled`: motor PD, PD + gravity, rigid
-  computed torque, the rigid chapter-6 laws): whole rollouts run in parallel, one C call (``fj_run_batch``)
+  computed torque, the chapter-6 laws): whole rollouts run in parallel, one C call (``fj_run_batch``)
   per stretch of :data:`flexarm.sim.kernel.CHUNK` samples, the rollouts handed to ``threads`` OpenMP threads
   one at a time (a thread on a loaded core simply takes fewer): no barrier per sample;
 * otherwise in lockstep: the B rollouts share one ReferenceSample per sample, and after the B kernels
