@@ -174,8 +174,8 @@ class Recorder:
         self.N, self.buffers = N, {}
 
     def buffer(self, name: str, shape: tuple) -> np.ndarray:
-        """The (N, *shape) buffer of ``name`` (made NaN-filled on first use), for a compiled law that writes its
-        rows itself."""
+        """The ``(N, *shape)`` buffer of ``name`` (made NaN-filled on first use), for a compiled law that writes
+        its rows itself."""
         buf = self.buffers.get(name)
         if buf is None:
             buf = self.buffers[name] = np.full((self.N, *shape), np.nan)
