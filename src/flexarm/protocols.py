@@ -49,7 +49,9 @@ Optional hooks (defaults in :class:`Law` / :class:`StateObserver`)
     The law as one of the kernels the simulator's compiled loop runs (:class:`CompiledLaw`): with ideal
     sensors, no observer and no saturation a whole rollout is then one C call. The Python ``__call__``
     stays the definition; the kernel computes the same operations in the same order, bit for bit
-    (tested). Default None (the law runs in Python).
+    (tested). A law that logs runs compiled only when its kernel declares what it logs
+    (:attr:`CompiledLaw.logs`, the names its ``internals`` returns: the kernel writes them each sample).
+    Default None (the law runs in Python).
 ``batched(laws, t, y, ref) -> (B, n)`` (law class, a staticmethod)
     The law over B rollouts at once, for :func:`flexarm.sim.simulate_batch`'s lockstep loop (laws without a
     compiled kernel): ``laws`` the B laws (all of this class, declaring the same ``measures``), ``y`` one
