@@ -88,6 +88,29 @@ def test_frame_positions_match_pinocchio(lib, plants, name):
     np.testing.assert_allclose(nat.frame_positions(Q, plant.arm._ee), want, rtol=0, atol=1e-12)
 
 
+def test_frame_positions_read_state_rows_in_place_and_in_batches(lib, plants):
+    natives, buffers, want = [], [], []
+    rng = np.random.default_rng(8)
+    for name, rows in (("scara2", 7), ("panda", 5), ("panda", 0), ("panda", 1)):
+        plant, q0 = plants[name]
+        n = plant.n
+        X = rng.standard_normal((rows, 4 * n)) * 0.3
+        X[:, :n] += q0
+        natives.append(_native.NativePlant(plant, lib))
+        buffers.append(X[:, :n])  # a column slice: rows 4n doubles apart, read in place
+        want.append(np.array([plant.arm.frame_position(q) for q in X[:, :n]]).reshape(rows, 3))
+        np.testing.assert_array_equal(natives[-1].frame_positions(X[:, :n], plant.arm.ee_frame_id), want[-1])
+        np.testing.assert_array_equal(natives[-1].frame_positions(X[::-1, :n], plant.arm.ee_frame_id),
+                                      want[-1][::-1])  # not row-contiguous: copied
+    fids = [plants[name][0].arm.ee_frame_id for name in ("scara2", "panda", "panda", "panda")]
+    for threads in (1, 2):
+        got = _native.frame_positions_batch(lib, natives, buffers, fids, threads)
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_array_equal(g, w)
+    with pytest.raises(ConfigError, match=r"configurations must be \(rows, 2\), got shape \(3, 7\)"):
+        natives[0].frame_positions(np.zeros((3, 7)), fids[0])
+
+
 def _cases(plants):
     scara, _ = plants["scara2"]
     G = scara.gear_ratio

@@ -35,8 +35,9 @@ from flexarm import native
 from flexarm.errors import ConfigError
 from flexarm.native import enabled  # re-exported: FLEXARM_NATIVE=0 disables the step
 
-ABI_VERSION = 7  # 6: the model crosses as flexarm.native.model_arrays, not serialised;
-# 7: the chapter-6 laws in the loop (fj_set_hinf_law)
+ABI_VERSION = 8  # 6: the model crosses as flexarm.native.model_arrays, not serialised;
+# 7: the chapter-6 laws in the loop (fj_set_hinf_law); 8: frame positions read strided rows, and in batches
+# (fj_frame_positions_batch)
 WHAT = "plant step"
 SOURCE = native.register(Path(__file__).with_name("_plant.cpp"), abi=ABI_VERSION, what=WHAT)
 
@@ -69,8 +70,10 @@ def _declare(lib) -> None:
     lib.fj_advance.restype = i
     lib.fj_first_bad.argtypes = [vp, i, d]
     lib.fj_first_bad.restype = i
-    lib.fj_frame_positions.argtypes = [vp, vp, i, i, vp]
+    lib.fj_frame_positions.argtypes = [vp, vp, ctypes.c_long, ctypes.c_long, i, vp]  # long rows, stride (ABI 8)
     lib.fj_frame_positions.restype = None
+    lib.fj_frame_positions_batch.argtypes = [vp, i, vp, vp, vp, vp, vp, i]
+    lib.fj_frame_positions_batch.restype = None
     lib.fj_advance_batch.argtypes = [vp, i, ctypes.c_long, vp, i]
     lib.fj_advance_batch.restype = None
     lib.fj_openmp.restype = i
@@ -209,11 +212,42 @@ class NativePlant:
         return out, bad
 
     def frame_positions(self, Q: np.ndarray, fid: int) -> np.ndarray:
-        Q = np.ascontiguousarray(Q, dtype=float)
+        """World positions (rows, 3) [m] of frame ``fid`` at the configurations Q (rows, n) [rad, m]: the
+        same Pinocchio calls as ``arm.frame_position`` row by row. Rows of a state buffer (X[:, :n]) are
+        read in place."""
+        Q, stride = rows_of(Q, self.n)
         out = np.empty((len(Q), 3))
         if len(Q):
-            self.lib.fj_frame_positions(self.handle, Q.ctypes.data, len(Q), int(fid), out.ctypes.data)
+            self.lib.fj_frame_positions(self.handle, Q.ctypes.data, len(Q), stride, int(fid), out.ctypes.data)
         return out
+
+
+def rows_of(Q, n: int) -> tuple[np.ndarray, int]:
+    """(Q, row stride in doubles) for the C side: a float64 (rows, n) array whose rows are contiguous (a
+    column slice of a C-contiguous buffer stays a view), else a contiguous copy."""
+    Q = np.asarray(Q, dtype=float)
+    if Q.ndim != 2 or Q.shape[1] != n:
+        raise ConfigError(f"configurations must be (rows, {n}), got shape {Q.shape}")
+    if Q.strides[1] != Q.itemsize or Q.strides[0] % Q.itemsize or Q.strides[0] < n * Q.itemsize:
+        Q = np.ascontiguousarray(Q)
+    return Q, (Q.strides[0] // Q.itemsize if len(Q) > 1 else n)
+
+
+def frame_positions_batch(lib, natives, Qs, fids, threads: int) -> list[np.ndarray]:
+    """:meth:`NativePlant.frame_positions` of ``natives[b]`` at ``Qs[b]``, frame ``fids[b]``, for every b in one
+    C call over ``threads`` OpenMP threads (the same calls, so the same bits)."""
+    B = len(natives)
+    rows = [rows_of(Q, nat.n) for Q, nat in zip(Qs, natives, strict=True)]
+    outs = [np.empty((len(Q), 3)) for Q, _ in rows]
+    if B:  # the index arrays are named: a temporary's .ctypes.data would be freed before the call
+        counts = np.array([len(Q) for Q, _ in rows], dtype=np.int_)  # C long
+        strides = np.array([s for _, s in rows], dtype=np.int_)
+        frames = np.array(fids, dtype=np.intc)
+        lib.fj_frame_positions_batch((ctypes.c_void_p * B)(*(nat.handle for nat in natives)), B,
+                                     (ctypes.c_void_p * B)(*(Q.ctypes.data for Q, _ in rows)),
+                                     counts.ctypes.data, strides.ctypes.data, frames.ctypes.data,
+                                     (ctypes.c_void_p * B)(*(out.ctypes.data for out in outs)), int(threads))
+    return outs
 
 
 #: the compiled law kernels (:class:`flexarm.protocols.CompiledLaw` ``kernel``) and their codes in ``fj_set_law``

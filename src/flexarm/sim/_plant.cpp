@@ -147,7 +147,7 @@ bool valid_steps(double h, std::int64_t m) { return m >= 1 && m <= FJ_MAX_SUBSTE
 
 extern "C" {
 
-int fj_abi_version() { return 7; }
+int fj_abi_version() { return 8; }
 
 std::int64_t fj_max_substeps() { return FJ_MAX_SUBSTEPS; }
 
@@ -335,15 +335,27 @@ int fj_openmp() {
 
 int fj_first_bad(const double* z, int len, double bound) { return first_bad(z, len, bound); }
 
-// World positions (rows, 3) of frame fid for the configurations Q (rows, n), row-major.
-void fj_frame_positions(void* h, const double* Q, int rows, int fid, double* out) {
+// World positions (rows, 3) of frame fid for the configurations Q: row r at Q + r * stride (stride >= n
+// doubles: a state buffer's link angles are read in place), out row-major. Indices in long (ABI 8).
+void fj_frame_positions(void* h, const double* Q, long rows, long stride, int fid, double* out) {
   Plant* p = static_cast<Plant*>(h);
   const int n = p->n;
-  for (int r = 0; r < rows; ++r) {
-    for (int i = 0; i < n; ++i) p->q[i] = Q[r * n + i];
+  for (long r = 0; r < rows; ++r) {
+    const double* q = Q + r * stride;
+    for (int i = 0; i < n; ++i) p->q[i] = q[i];
     pinocchio::forwardKinematics(p->model, p->data, p->q);
     const auto& t = pinocchio::updateFramePlacement(p->model, p->data, fid).translation();
     for (int k = 0; k < 3; ++k) out[3 * r + k] = t[k];
   }
+}
+
+// fj_frame_positions for several plants over OpenMP threads (dynamic schedule, as fj_run_batch): plant b
+// from Qs[b] (rows[b] rows, strides[b] apart) into outs[b], frame fids[b].
+void fj_frame_positions_batch(void** handles, int count, const double** Qs, const long* rows, const long* strides,
+                              const int* fids, double** outs, int threads) {
+#ifdef _OPENMP
+#pragma omp parallel for num_threads(threads) schedule(dynamic, 1) if (threads > 1)
+#endif
+  for (int b = 0; b < count; ++b) fj_frame_positions(handles[b], Qs[b], rows[b], strides[b], fids[b], outs[b]);
 }
 }

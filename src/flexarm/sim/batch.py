@@ -26,7 +26,7 @@ import numpy as np
 from flexarm.errors import ConfigError
 from flexarm.protocols import batched_law
 from flexarm.signals import Measurement, ReferenceSample
-from flexarm.sim._native import library, release
+from flexarm.sim._native import frame_positions_batch, library, release
 from flexarm.sim.kernel import CHUNK, Kernel, sample_grid
 from flexarm.sim.loop import ClosedLoop, as_torque
 from flexarm.sim.runner import simulate
@@ -114,9 +114,10 @@ def simulate_batch(plants, controllers, reference, *, duration: float | None = N
             part = _lockstep(lib, kernels[i:i + group], grid.rows(), int(threads), batched)
             for acc, got in zip((done, status, failure), part, strict=True):
                 acc.extend(got)
+    ee, ee_ref = _end_effector(lib, kernels, done, int(threads))
     results = []
     for b, kernel in enumerate(kernels):
-        result, message = kernel.result(done[b], status[b], failure[b], wall)
+        result, message = kernel.result(done[b], status[b], failure[b], wall, ee=ee[b], ee_ref=ee_ref[b])
         if message is not None:
             result.meta["divergence"]["message"] = message
         results.append(result)
@@ -124,6 +125,31 @@ def simulate_batch(plants, controllers, reference, *, duration: float | None = N
     for result in results:
         result.meta["wall_time"] = wall
     return results
+
+
+def _end_effector(lib, kernels, done, threads: int) -> tuple[list, list]:
+    """Per rollout the end-effector positions along its first ``done[b]`` states and along the reference
+    (None where the reference tabulates them): one C call over the threads for the rollouts, one for the
+    reference, once per distinct arm (rollouts of one plant share it; each keeps the rows it needs). Two calls,
+    as a compiled twin must not serve two threads at once. The calls of
+    :meth:`~flexarm.sim.kernel.Kernel.result`, so the same bits."""
+    grid = kernels[0].grid
+    natives = [kernel.loop.native for kernel in kernels]
+    n_of = [kernel.loop.n for kernel in kernels]
+    Qs = [kernel.X[:k, :n] for kernel, k, n in zip(kernels, done, n_of, strict=True)]
+    fids = [kernel.loop.plant.arm.ee_frame_id for kernel in kernels]
+    owner = {}  # id(arm) -> index of the first rollout on it (its compiled twin computes the arm's ee_ref)
+    if grid.ee_ref is None:
+        for b, kernel in enumerate(kernels):
+            owner.setdefault(id(kernel.loop.plant.arm), b)
+    firsts = list(owner.values())
+    rows = max(done) if done else 0
+    ee = frame_positions_batch(lib, natives, Qs, fids, threads)
+    refs = frame_positions_batch(lib, [natives[b] for b in firsts], [grid.R["q"][:rows]] * len(firsts),
+                                 [fids[b] for b in firsts], threads)
+    shared = dict(zip(owner, refs, strict=True))
+    ee_ref = [shared.get(id(kernel.loop.plant.arm)) for kernel in kernels]
+    return ee, ee_ref
 
 
 def _parallel(lib, kernels, threads: int):

@@ -397,10 +397,12 @@ class Kernel:
                                        f"{loop.ctl_name} could not compute a finite torque ({exc})")
         return k, "error", None
 
-    def result(self, k_done: int, status: str, failure: tuple | None, wall: float) -> tuple[Result, str | None]:
+    def result(self, k_done: int, status: str, failure: tuple | None, wall: float, *,
+               ee: np.ndarray | None = None, ee_ref: np.ndarray | None = None) -> tuple[Result, str | None]:
         """The Result of the first ``k_done`` samples (divergence described in meta) and the divergence
         message (None without a failure); ``wall`` the perf_counter at the start. Hands the compiled twin
-        back."""
+        back. ``ee`` (k_done, 3) and ``ee_ref`` (>= k_done, 3) [m], when given, are the end-effector positions
+        along X and the reference that a batch computed for all its rollouts at once (the same calls)."""
         loop, grid = self.loop, self.grid
         plant, n = loop.plant, loop.n
         X, U, Y = self.X[:k_done], self.U[:k_done], self.Y
@@ -412,15 +414,13 @@ class Kernel:
         wall = time.perf_counter() - wall
         R = {key: v[:k_done] for key, v in grid.R.items()}
         arm, native = plant.arm, loop.native
-        ee_ref = None if grid.ee_ref is None else grid.ee_ref[:k_done]
-        if native is not None:  # same Pinocchio FK calls, one C loop
-            ee = native.frame_positions(X[:, :n], arm.ee_frame_id)
-            if ee_ref is None and k_done:
-                ee_ref = native.frame_positions(R["q"], arm.ee_frame_id)
-        else:
-            ee = np.array([arm.frame_position(q) for q in X[:, :n]]) if k_done else np.zeros((0, 3))
-            if ee_ref is None and k_done:
-                ee_ref = np.array([arm.frame_position(q) for q in R["q"]])
+        if ee_ref is None and grid.ee_ref is not None:
+            ee_ref = grid.ee_ref
+        ee_ref = None if ee_ref is None else ee_ref[:k_done]
+        if ee is None:
+            ee = _ee_along(arm, native, X[:, :n])
+        if ee_ref is None and k_done:
+            ee_ref = _ee_along(arm, native, R["q"])
         meta = {
             "plant": plant.name, "robot": arm.name, "controller": type(loop.controller).__name__,
             "measures": sorted(loop.measures), "sample_time": loop.T, "substeps": loop.substeps,
@@ -440,6 +440,14 @@ class Kernel:
                f"the last finite state at t = {result.t[-1]:.4f} s is kept in the partial result "
                f"({len(result.t)} samples)")
         return result, msg
+
+
+def _ee_along(arm, native, Q: np.ndarray) -> np.ndarray:
+    """End-effector positions (rows, 3) [m] at the configurations Q (rows, n): the compiled twin's C loop when
+    there is one (the same Pinocchio calls), else ``arm.frame_position`` row by row."""
+    if native is not None:
+        return native.frame_positions(Q, arm.ee_frame_id)
+    return np.array([arm.frame_position(q) for q in Q]) if len(Q) else np.zeros((0, 3))
 
 
 def check_delay(sensors, N: int, T: float) -> None:
