@@ -50,7 +50,7 @@ Optional hooks (defaults in :class:`Law` / :class:`StateObserver`)
     sensors, no observer and no saturation a whole rollout is then one C call. The Python ``__call__``
     stays the definition; the kernel computes the same operations in the same order, bit for bit
     (tested). A law that logs runs compiled only when its kernel declares what it logs
-    (:attr:`CompiledLaw.logs`, the names its ``internals`` returns: the kernel writes them each sample).
+    (``CompiledLaw.logs``, the names its ``internals`` returns: the kernel writes them each sample).
     Default None (the law runs in Python).
 ``batched(laws, t, y, ref) -> (B, n)`` (law class, a staticmethod)
     The law over B rollouts at once, for :func:`flexarm.sim.simulate_batch`'s lockstep loop (laws without a
