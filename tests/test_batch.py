@@ -47,6 +47,7 @@ def _scara_rollouts():
 
 def _same(a, b):
     assert a.status == b.status and a.meta["substeps"] == b.meta["substeps"]
+    assert a.meta["fastest_mode"] == b.meta["fastest_mode"]  # the batch sizes all plants at once: same bits
     assert a.meta.get("divergence") == b.meta.get("divergence")
     for key in ("t", "x", "u", "ee", "ee_ref"):
         np.testing.assert_array_equal(getattr(a, key), getattr(b, key))

@@ -148,3 +148,39 @@ def test_fastest_mode_with_a_sample_time_is_the_sizing_value(arms):
     stack = sizing.linearised_stack(plant, mode_points(ref))
     assert fastest_mode(plant, ref, sample_time=0.001) == sizing.sizing_magnitude(*stack, 0.001)[0]
     assert fastest_mode(plant, ref) == float(exact_all(stack).max())
+
+
+def test_plants_sized_together_get_the_values_of_one_by_one(arms):
+    """``sizing_magnitudes`` over many stacks (the bounds, the top points and the other points each in one
+    stacked call) and ``fastest_modes`` (the link terms once per arm) give every plant the value and the count
+    of ``sizing_magnitude`` one by one, bit for bit: plants of one arm with random drives, an arm of another
+    size among them (sized one by one), a stack without usable bounds, a rigid plant, and a sample time at which
+    some plants must compute more than their top point."""
+    from flexarm.flexjoint.rigid_plant import RigidPlant
+    from flexarm.sim.loop import fastest_modes
+
+    plants, _ = _random_plants()
+    _, ur5, ref = arms[3]
+    qs = mode_points(ref)
+    family = [p for p in plants if p.arm is ur5.arm or p.n == ur5.n] + [ur5]
+    assert len({id(p.arm) for p in family}) < len(family)  # some share their arm: its terms are reused
+    exact = float(exact_all(sizing.linearised_stack(ur5, qs)).max())
+    near = (3.0 - 1e-9) * sizing.RK4_STEP_FACTOR / exact  # ur5 itself computes 6 points here
+    stacks = sizing.linearised_stacks(family, qs)
+    for plant, stack in zip(family, stacks, strict=True):
+        for got, want in zip(stack, sizing.linearised_stack(plant, qs), strict=True):
+            np.testing.assert_array_equal(got, want)
+    skew = tuple(a.copy() for a in stacks[0])
+    skew[2][:, 0, 1] += 1e-3 * np.abs(skew[2]).max()
+    _, panda, panda_ref = arms[2]
+    other = sizing.linearised_stack(panda, mode_points(panda_ref))  # 7 joints: shapes differ
+    for T in (*SAMPLE_TIMES, near):
+        one_by_one = [sizing.sizing_magnitude(*stack, T) for stack in stacks]
+        assert sizing.sizing_magnitudes(stacks, T) == one_by_one
+        assert sizing.sizing_magnitudes([*stacks, skew], T) == [*one_by_one, sizing.sizing_magnitude(*skew, T)]
+        assert sizing.sizing_magnitudes([*stacks, other], T) == [*one_by_one, sizing.sizing_magnitude(*other, T)]
+        if T == near:
+            assert one_by_one[-1][1] == 6 and all(count >= 1 for _, count in one_by_one)
+    mixed = [*family, RigidPlant(ur5.arm)]
+    for T in (0.001, near):
+        assert fastest_modes(mixed, qs, T) == [fastest_mode(p, configurations=qs, sample_time=T) for p in mixed]

@@ -28,7 +28,7 @@ from flexarm.protocols import batched_law
 from flexarm.signals import Measurement, ReferenceSample
 from flexarm.sim._native import frame_positions_batch, library, release
 from flexarm.sim.kernel import CHUNK, Kernel, sample_grid
-from flexarm.sim.loop import ClosedLoop, as_torque
+from flexarm.sim.loop import ClosedLoop, as_torque, fastest_modes
 from flexarm.sim.runner import simulate
 from flexarm.sim.sensors import Sensors, computed_acceleration
 
@@ -93,8 +93,13 @@ def simulate_batch(plants, controllers, reference, *, duration: float | None = N
     if len(x0s) != B:
         raise ConfigError(f"x0 has {len(x0s)} rows for {B} rollouts")
     grid = sample_grid(reference, duration, sample_time)  # one for all; its rows reach the laws read-only
-    loops = [ClosedLoop(p, c, reference, sample_time=grid.T, sensors=Sensors(), mode_configurations=grid.modes_q)
-             for p, c in zip(plants, controllers, strict=True)]
+    # every plant's step sized at once (the same values as one by one); a plant of the wrong size is left to
+    # ClosedLoop, which names the mismatch
+    sized = all(getattr(reference, "n", p.n) == p.n for p in plants)
+    fastest = fastest_modes(plants, grid.modes_q, grid.T) if sized else [None] * B
+    loops = [ClosedLoop(p, c, reference, sample_time=grid.T, sensors=Sensors(), mode_configurations=grid.modes_q,
+                        fastest=f)
+             for p, c, f in zip(plants, controllers, fastest, strict=True)]
     lib = library() if all(loop.native is not None for loop in loops) else None
     if lib is None:
         for loop in loops:

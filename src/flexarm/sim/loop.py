@@ -26,9 +26,11 @@ from flexarm.sim.sizing import (
     MAX_SUBSTEPS,
     RK4_STEP_FACTOR,  # noqa: F401  (re-exported: flexarm.sim.loop.RK4_STEP_FACTOR)
     linearised_stack,
+    linearised_stacks,
     magnitudes,
     one_blas_thread,
     sizing_magnitude,
+    sizing_magnitudes,
     substep_count,
 )
 from flexarm.validation import check_sample_time, check_time  # noqa: F401  (check_time re-exported)
@@ -83,6 +85,20 @@ def fastest_mode(plant, reference=None, points: int = 16, *, configurations=None
     if sample_time is not None:
         return sizing_magnitude(*linearised_stack(plant, qs), float(sample_time), method=method)[0]
     return float(magnitudes(*linearised_stack(plant, qs), method=method).max())
+
+
+def fastest_modes(plants, configurations, sample_time: float, method: str = "auto") -> list[float]:
+    """``fastest_mode(plant, configurations=configurations, sample_time=sample_time, method=method)`` of every
+    plant [1/s], the flexible plants sized together (:func:`flexarm.sim.sizing.linearised_stacks`: the link
+    terms once per arm; :func:`flexarm.sim.sizing.sizing_magnitudes`: stacked calls): the same values bit for
+    bit, what :func:`flexarm.sim.simulate_batch` hands each :class:`ClosedLoop`."""
+    qs = np.asarray(configurations, float)
+    flexible = [b for b, plant in enumerate(plants) if not getattr(plant, "rigid", False)]
+    sized = dict(zip(flexible, sizing_magnitudes(linearised_stacks([plants[b] for b in flexible], qs),
+                                                 float(sample_time), method=method), strict=True))
+    return [sized[b][0] if b in sized else fastest_mode(plant, configurations=qs, method=method,
+                                                        sample_time=sample_time)
+            for b, plant in enumerate(plants)]
 
 
 def rk4(f, t: float, x: np.ndarray, u: np.ndarray, h: float, m: int) -> np.ndarray:
@@ -143,7 +159,7 @@ class ClosedLoop:
 
     def __init__(self, plant, controller, reference, *, sample_time: float, sensors, disturbances=(),
                  observer=None, substeps: int | None = None, method: str = "rk4", torque_limit=None,
-                 mode_configurations=None, max_substeps: int = MAX_SUBSTEPS):
+                 mode_configurations=None, max_substeps: int = MAX_SUBSTEPS, fastest: float | None = None):
         n = plant.n
         check_sample_time(sample_time)
         if getattr(reference, "n", n) != n:
@@ -178,7 +194,9 @@ class ClosedLoop:
         self.sensors = sensors
         self.chain = sensors.start(plant, self.T)
         qs = mode_points(reference) if mode_configurations is None else np.asarray(mode_configurations, float)
-        self.fastest = fastest_mode(plant, configurations=qs, sample_time=self.T)
+        # the fastest mode at qs sized for T: given when the caller sized many plants at once (fastest_modes)
+        self.fastest = fastest_mode(plant, configurations=qs, sample_time=self.T) if fastest is None \
+            else float(fastest)
         # capped (ConfigError naming the joint), a warning when stiff for T: flexarm.sim.sizing
         self.substeps = substep_count(plant, self.T, self.fastest, qs, substeps=substeps, max_substeps=max_substeps,
                                       fastest_at=lambda q: fastest_mode(plant, configurations=[q]),

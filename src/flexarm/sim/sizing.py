@@ -24,9 +24,11 @@ needed at every configuration: a rigorous upper bound of |λ|max per point (:fun
 Cholesky factor and one symmetric eigenvalue problem of size 2n, below; up to ``BOUND_MAX_JOINTS`` joints)
 picks the point to compute (its |λ| by the path above is a
 lower bound of the maximum), and only the points whose bound could still raise the substep count are
-computed too (:func:`sizing_magnitude`). The substep count is therefore the one of the max over all points,
-always; the reported |λ|max is the max over the points computed (on every arm measured, the point of the
-largest bound is the point of the largest |λ|: the same value bit for bit).
+computed too (:func:`sizing_magnitude`; a batch of plants, :func:`flexarm.sim.simulate_batch`, in stacked
+calls for all of them, :func:`sizing_magnitudes`, the link terms once per arm, :func:`linearised_stacks`).
+The substep count is therefore the one of the max over all points, always; the reported |λ|max is the max
+over the points computed (on every arm measured, the point of the largest bound is the point of the largest
+|λ|: the same value bit for bit).
 
 The bound. For an eigenpair (λ, x) of the quadratic problem (λ² M_f + λ D_f + K_f) x = 0 (the eigenvalues
 of A) put m = x*M_f x > 0, d = x*D_f x, k = x*K_f x (real: M_f, D_f, K_f symmetric, ∂G/∂q a Hessian), so
@@ -102,8 +104,38 @@ def linearised_stack(plant, configurations) -> tuple[np.ndarray, np.ndarray, np.
 
     The same matrices as :func:`flexarm.flexjoint.modes.linearized_matrices`, stacked; ∂G/∂q1 is
     Pinocchio's analytic gravity derivative (:meth:`RigidArm.gravity_derivative`)."""
-    arm, n = plant.link_arm(), plant.n
-    P = len(configurations)
+    return _assemble(plant, *link_terms(plant.link_arm(), configurations))
+
+
+def linearised_stacks(plants, configurations) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """:func:`linearised_stack` of every plant at the same configurations (P, n) [rad]: the link terms
+    (:func:`link_terms`) computed once per link arm (plants made by ``replace`` share it), so the same
+    matrices for a batch of plants that differ in their drives."""
+    terms = {}  # id(arm) -> (arm, its terms): the arm is kept so that its id stays its own
+    stacks = []
+    for plant in plants:
+        arm = plant.link_arm()
+        if id(arm) not in terms:
+            terms[id(arm)] = (arm, link_terms(arm, configurations))
+        stacks.append(_assemble(plant, *terms[id(arm)][1]))
+    return stacks
+
+
+def link_terms(arm, configurations) -> tuple[np.ndarray, np.ndarray]:
+    """(M(q1), ∂G/∂q1) (P, n, n) of the rigid link side at the P configurations (P, n) [rad] (Pinocchio's
+    CRBA and analytic gravity derivative, :meth:`RigidArm.M`, :meth:`RigidArm.gravity_derivative`)."""
+    n, P = arm.n, len(configurations)
+    M, dG = np.empty((P, n, n)), np.empty((P, n, n))
+    for i, q in enumerate(configurations):
+        q = arm.check(q, "q1")
+        M[i] = arm.M(q)
+        dG[i] = arm.gravity_derivative(q)
+    return M, dG
+
+
+def _assemble(plant, M: np.ndarray, dG: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(M_f, D_f, K_f) (P, 2n, 2n) of ``plant`` from its link terms (P, n, n) (module docstring)."""
+    n, P = plant.n, len(M)
     Mf, Df, Kf = np.zeros((P, 2 * n, 2 * n)), np.zeros((P, 2 * n, 2 * n)), np.zeros((P, 2 * n, 2 * n))
     Ks = np.diag(plant.stiffness)
     Df[:] = np.diag(np.concatenate([plant.link_damping, plant.motor_damping]))
@@ -111,10 +143,8 @@ def linearised_stack(plant, configurations) -> tuple[np.ndarray, np.ndarray, np.
     Kf[:, :n, n:] = -Ks
     Kf[:, n:, :n] = -Ks
     Kf[:, n:, n:] = Ks
-    for i, q in enumerate(configurations):
-        q = arm.check(q, "q1")
-        Mf[i, :n, :n] = arm.M(q)
-        Kf[i, :n, :n] = Ks + arm.gravity_derivative(q)
+    Mf[:, :n, :n] = M
+    Kf[:, :n, :n] = Ks + dG
     return Mf, Df, Kf
 
 
@@ -315,6 +345,43 @@ def sizing_magnitude(Mf: np.ndarray, Df: np.ndarray, Kf: np.ndarray, sample_time
         if len(rest):
             lam = max(lam, float(_magnitudes(Mf[rest], Df[rest], Kf[rest], method).max()))
         return lam, 1 + len(rest)
+
+
+def sizing_magnitudes(stacks, sample_time: float, method: str = "auto") -> list[tuple[float, int]]:
+    """:func:`sizing_magnitude` of every stack (M_f, D_f, K_f) (P, 2n, 2n) in ``stacks``, with the bounds of
+    all their points in one stacked call, the points of the largest bounds in one, and the other points that
+    must be computed in one: the same per-matrix LAPACK calls (numpy's stacked linear algebra loops over the
+    matrices), so the same values and counts bit for bit (tests/test_sizing.py). Stacks of different shapes,
+    or bounds that cannot be trusted at some point, are sized one by one."""
+    if method not in ("auto", "exact", "largest"):
+        raise ConfigError(f"method must be 'auto', 'exact' or 'largest', got {method!r}")
+    stacks = list(stacks)
+    shapes = {stack[0].shape for stack in stacks}
+    if len(stacks) < 2 or len(shapes) != 1:
+        return [sizing_magnitude(*stack, sample_time, method=method) for stack in stacks]
+    (P, m2, _), B = shapes.pop(), len(stacks)
+    with one_blas_thread():
+        big = [np.concatenate([stack[i] for stack in stacks]) for i in range(3)]
+        bounds = magnitude_bounds(*big) if P > 1 and m2 // 2 <= BOUND_MAX_JOINTS else None
+        if bounds is not None:
+            bounds = bounds.reshape(B, P)
+            tops = np.argmax(bounds, axis=1) + P * np.arange(B)
+            lams = _magnitudes(big[0][tops], big[1][tops], big[2][tops], method)
+            rests = []
+            for b in range(B):
+                rest = np.flatnonzero(substeps_for(sample_time, bounds[b]) > substeps_for(sample_time, lams[b]))
+                rests.append(rest[rest != tops[b] - P * b] + P * b)
+            every = np.concatenate(rests)
+            more = _magnitudes(big[0][every], big[1][every], big[2][every], method) if len(every) else every
+            out, i = [], 0
+            for b, rest in enumerate(rests):
+                lam = float(lams[b])
+                if len(rest):
+                    lam = max(lam, float(more[i:i + len(rest)].max()))
+                    i += len(rest)
+                out.append((lam, 1 + len(rest)))
+            return out
+    return [sizing_magnitude(*stack, sample_time, method=method) for stack in stacks]
 
 
 def fastest_joint(plant, configuration) -> tuple[int, float]:
