@@ -11,7 +11,10 @@ speed-ups, and the largest state difference between the batch and the sequential
 
 Then Python laws in lockstep (:func:`python_laws`): the panda case with a motor PD that has no compiled kernel,
 one law call per rollout and sample against one ``batched`` call per sample for all (the
-:mod:`flexarm.protocols` hook), beside the sequential runs; the same bits every way (|Δx| column).
+:mod:`flexarm.protocols` hook), beside the sequential runs; the same bits every way (|Δx| column); as found and
+with another process holding one core (the lockstep loop keeps 2 threads or 1, whichever its blocks of samples
+measure faster: ``flexarm.sim.batch.ThreadChoice``), with goal 3's "never slower than sequential" verdicts
+(10 % slack), which ``bench_perf.py --check`` counts.
 
 Then the goal-3 table (:func:`goal3`, also what ``bench_perf.py --check`` uses): the panda case only,
 ``simulate_batch`` on 2 threads, B sequential ``simulate`` calls and native ``mujoco.rollout`` of the same
@@ -220,11 +223,12 @@ class OneByOne(PythonPD):
         return MotorPD.__call__(self, t, y, ref)
 
 
-def python_laws(rollouts: int, rounds: int, threads: int = 2) -> dict:
+def python_laws(rollouts: int, rounds: int, threads: int = 2, loaded: bool = False) -> dict:
     """Best-of-``rounds`` walls [s] of the panda case with a Python motor PD: sequential ``simulate`` calls,
     ``simulate_batch`` with one law call per rollout and sample, and with one ``batched`` call per sample
     (the plant steps on ``threads`` OpenMP threads, the laws in Python on one; rounds interleaved), and the
-    largest state difference to the sequential runs."""
+    largest state difference to the sequential runs; with ``loaded`` another process holds one core
+    (:func:`busy_core`) during the timed rounds."""
     panda, q0 = flexible_panda()
     ref = rest_to_rest(q0, q0 + np.array([0.5, 0.3, -0.4, 0.4, 0.5, -0.3, 0.6]), 1.5, order=7)
     plants = rollout_plants(panda, rollouts)
@@ -237,24 +241,41 @@ def python_laws(rollouts: int, rounds: int, threads: int = 2) -> dict:
                                               threads=threads)}
     walls = {name: [] for name in paths}
     out = {}
-    for _ in range(rounds):
-        for name, fn in paths.items():
-            start = time.perf_counter()
-            out[name] = fn()
-            walls[name].append(time.perf_counter() - start)
+    with busy_core() if loaded else contextlib.nullcontext():
+        for _ in range(rounds):
+            for name, fn in paths.items():
+                start = time.perf_counter()
+                out[name] = fn()
+                walls[name].append(time.perf_counter() - start)
     dx = max(float(np.abs(a.x - b.x).max()) for name in ("one_by_one", "batched")
              for a, b in zip(out[name], out["seq"], strict=True))
-    return {"rollouts": rollouts, "threads": threads, "sim_t": float(ref.duration), "dx": dx,
+    return {"rollouts": rollouts, "threads": threads, "sim_t": float(ref.duration), "dx": dx, "loaded": loaded,
             **{k: min(v) for k, v in walls.items()}}
 
 
-def print_python_laws(r: dict) -> None:
-    work = r["rollouts"] * r["sim_t"]
+def print_python_laws(*results: dict) -> None:
+    r = results[0]
     print(f"\nPython motor PD (no compiled kernel), panda, {r['rollouts']} rollouts, {r['threads']} threads, "
           f"best of the rounds: rollouts x simulated s per wall s (speed-up over sequential)")
-    one, batched = column(work, r["seq"], r["one_by_one"], 16), column(work, r["seq"], r["batched"], 16)
-    print(f"  sequential {work / r['seq']:.1f}   lockstep, a call per rollout {one}   lockstep, one batched call "
-          f"{batched}   |Δx| {r['dx']:.1e}")
+    for r in results:
+        work = r["rollouts"] * r["sim_t"]
+        one, batched = column(work, r["seq"], r["one_by_one"], 16), column(work, r["seq"], r["batched"], 16)
+        label = "one core held" if r["loaded"] else "no added load"
+        print(f"  {label:14s} sequential {work / r['seq']:.1f}   lockstep, a call per rollout {one}   lockstep, "
+              f"one batched call {batched}   |Δx| {r['dx']:.1e}")
+
+
+def python_law_verdicts(*results: dict) -> list[tuple[str, bool]]:
+    """Goal 3's "never slower than sequential" for the lockstep loop of Python laws, with 10 % slack: both
+    lockstep columns >= 0.9 x the sequential runs, idle and with a core held, and the same states."""
+    out = []
+    for r in results:
+        label = "one core held" if r["loaded"] else "no added load"
+        for key, what in (("one_by_one", "a call per rollout"), ("batched", "one batched call")):
+            ratio = r["seq"] / r[key]
+            out.append((f"{label}: Python-law lockstep ({what})/sequential {ratio:.2f}", ratio >= 0.9))
+        out.append((f"{label}: Python-law lockstep |Δx| {r['dx']:.1e} = 0", r["dx"] == 0.0))
+    return out
 
 
 def main(argv=None) -> list[dict]:
@@ -280,10 +301,13 @@ def main(argv=None) -> list[dict]:
         print(f"{r['name']:14s} {work / seq:10.1f} {column(work, seq, r['batch1'], 16)} "
               f"{column(work, seq, r['batch2'], 16)} {column(work, seq, a.get('batch2'), 17)} "
               f"{max(r['dx1'], r['dx2']):14.1e}")
-    print_python_laws(python_laws(args.rollouts, args.rounds))
+    python = [python_laws(args.rollouts, args.rounds), python_laws(args.rollouts, args.rounds, loaded=True)]
+    print_python_laws(*python)
+    verdicts = python_law_verdicts(*python)
+    print("goal 3 (Python laws): " + "; ".join(f"{text} {'ok' if ok else 'BELOW'}" for text, ok in verdicts))
     if not args.no_goal3:
         print_goal3(goal3(args.rollouts, args.rounds))
-    return rows
+    return {"rows": rows, "python_laws": python, "verdicts": verdicts}
 
 
 if __name__ == "__main__":

@@ -50,8 +50,9 @@ process holding one core) and the per-law table of ``bench_laws.py`` (every regi
 
 ``--check`` (goals 1-3 of the performance issue, 10 % slack, all measured in this one run): exit 0 only
 when every law is within 1.1 x its goal (``bench_laws --check``), compiled flexarm's RTF >= 0.9 x native
-MuJoCo's on both PD + gravity cases (and the anchor within its tolerance), and the 2-thread batch
->= 0.9 x native ``mujoco.rollout`` on 2 threads and >= 0.9 x sequential, without and with a core loaded.
+MuJoCo's on both PD + gravity cases (and the anchor within its tolerance), the 2-thread batch
+>= 0.9 x native ``mujoco.rollout`` on 2 threads and >= 0.9 x sequential, without and with a core loaded, and the
+lockstep batch of a Python law >= 0.9 x sequential, without and with a core loaded (``bench_batch.py``).
 """
 
 from __future__ import annotations
@@ -390,7 +391,8 @@ def main(argv=None) -> list[dict]:
                         help="exit 1 unless goals 1-3 of the performance issue hold with 10 %% slack: every law "
                              "<= 1.1 x its goal (bench_laws), compiled RTF >= 0.9 x native MuJoCo's on PD + "
                              "gravity (scara2, panda), 64 panda rollouts batched on 2 threads >= 0.9 x native "
-                             "mujoco.rollout on 2 threads and >= 0.9 x sequential, idle and with one core loaded")
+                             "mujoco.rollout on 2 threads and >= 0.9 x sequential, idle and with one core loaded, and "
+                             "a Python law's lockstep batch >= 0.9 x sequential, idle and loaded")
     args = parser.parse_args(argv)
     try:
         import mujoco  # noqa: F401
@@ -414,8 +416,8 @@ def main(argv=None) -> list[dict]:
         setup = setup_rows(max(3, args.rounds))
         print_setup(setup, max(3, args.rounds))
         print()
-        bench_batch.main(["--rounds", str(max(2, args.rounds // 2)), "--no-goal3"])  # lockstep, 1-2 threads
-    verdicts = []
+        batch = bench_batch.main(["--rounds", str(max(2, args.rounds // 2)), "--no-goal3"])  # lockstep, 1-2 threads
+    verdicts = [] if args.quick else list(batch["verdicts"])
     if with_mujoco and (args.check or not args.quick):
         g3 = bench_batch.goal3(64, max(3, args.rounds // 2))
         bench_batch.print_goal3(g3)

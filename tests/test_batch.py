@@ -244,3 +244,27 @@ def test_batched_sees_read_only_signals_and_a_wrong_shape_is_an_error(lib):
         simulate_batch(scara, [Vandal(1.0, 0.0, 0.1) for _ in range(2)], ref, duration=0.05, sample_time=1e-3)
     with pytest.raises(ConfigError, match=r"Short.*batched returned u of shape \(2,\), expected \(2, 2\)"):
         simulate_batch(scara, [Short(1.0, 0.0, 0.1) for _ in range(2)], ref, duration=0.05, sample_time=1e-3)
+
+
+@pytest.mark.parametrize("fast", [1, 2])
+def test_the_lockstep_loop_keeps_the_thread_count_its_blocks_measure_faster(monkeypatch, fast):
+    """ThreadChoice on a clock where a sample costs 1 s on the ``fast`` count and 3 s on the other: blocks 0
+    and 1 on 2 threads, block 2 on one, then the faster count, the other measured again every EVERY blocks;
+    with one thread asked, always one."""
+    from flexarm.sim import batch
+
+    now = [0.0]
+    monkeypatch.setattr(batch.time, "perf_counter", lambda: now[0])
+    choice, B, E = batch.ThreadChoice(2), batch.ThreadChoice.BLOCK, batch.ThreadChoice.EVERY
+    counts = []
+    for k in range(40 * B):
+        counts.append(choice.at(k))
+        now[0] += 1.0 if counts[-1] == fast else 3.0
+    blocks = [counts[j * B:(j + 1) * B] for j in range(40)]
+    assert all(len(set(block)) == 1 for block in blocks)  # one count per block
+    slow = 3 - fast
+    want = [2, 2, 1] + [slow if j % E == 0 else fast for j in range(3, 40)]
+    assert [block[0] for block in blocks] == want
+    assert choice.walls == {fast: 1.0 * B, slow: 3.0 * B}
+    one = batch.ThreadChoice(1)
+    assert {one.at(k) for k in range(5 * B)} == {1}

@@ -60,7 +60,9 @@ def simulate_batch(plants, controllers, reference, *, duration: float | None = N
     threads : int
         OpenMP threads (1: none). With compiled laws whole rollouts run on them; with Python laws only the
         plant steps do (the laws run in Python on one core, so a second thread pays off only when the
-        plant step dominates; benchmarks/bench_batch.py measures both).
+        plant step dominates; benchmarks/bench_batch.py measures both), and the loop keeps ``threads`` or one
+        thread, whichever its blocks of samples measure faster (:class:`ThreadChoice`: a core held by
+        another process does not make the batch slower than one thread).
     group : int
         Rollouts run in lockstep at a time (the groups one after the other, sharing the tabulated
         reference): every sample of a group touches all its models and buffers, and past a few dozen
@@ -195,9 +197,11 @@ def _lockstep(lib, kernels, ref_rows, threads: int, batched=None):
     handles = (ctypes.c_void_p * B)(*(kernel.loop.native.handle for kernel in kernels))
     codes = np.full(B, -1, dtype=np.intc)
     new_sample = tuple.__new__
+    choice = ThreadChoice(threads)
     k = -1
     try:
         for k, row in enumerate(ref_rows):
+            threads = choice.at(k)
             r = new_sample(ReferenceSample, row)
             if batched is not None and k > 0:
                 _batched_sample(batched, [kernels[b] for b in active], k, r)
@@ -221,6 +225,40 @@ def _lockstep(lib, kernels, ref_rows, threads: int, batched=None):
         for b in active:
             done[b], status[b] = max(k, 0), "interrupted"
     return done, status, failure
+
+
+class ThreadChoice:
+    """The thread count of the lockstep loop's plant steps, chosen by measurement, block by block.
+
+    A lockstep sample ends in one barrier (``fj_advance_batch``): when another process holds one of the
+    cores, the second thread waits for its time slice at every sample and the batch can fall to ~0.6 of the
+    sequential runs (64 panda rollouts of a Python motor PD, 2 cores, one held: benchmarks/bench_batch.py).
+    So the loop runs blocks of :attr:`BLOCK` samples: block 0 on ``threads`` (the laws' resets, not
+    measured), block 1 on ``threads``, block 2 on one thread, then on whichever took less wall time, the
+    other count measured again every :attr:`EVERY` blocks (the load of a shared machine changes). Each
+    rollout's arithmetic does not depend on the count: the same bits either way."""
+
+    BLOCK = 32  #: samples per measured block
+    EVERY = 16  #: blocks between two measurements of the count not in use
+
+    def __init__(self, threads: int):
+        self.threads = int(threads)
+        self.walls = {self.threads: np.inf, 1: np.inf}  # wall time [s] of the last block on each count
+        self.count, self._block, self._start = self.threads, -1, 0.0
+
+    def at(self, k: int) -> int:
+        """The thread count for sample k (the samples of a run in order, from 0)."""
+        if self.threads == 1 or k % self.BLOCK:
+            return self.count
+        now = time.perf_counter()
+        if self._block >= 1:
+            self.walls[self.count] = now - self._start
+        self._block, self._start = k // self.BLOCK, now
+        j = self._block
+        best = min(self.walls, key=self.walls.get)  # ties (both inf) go to ``threads``
+        other = 1 if best == self.threads else self.threads
+        self.count = (self.threads if j <= 1 else 1 if j == 2 else other if j % self.EVERY == 0 else best)
+        return self.count
 
 
 def _batched_sample(batched, kernels, k: int, r) -> None:
