@@ -249,22 +249,38 @@ def test_batched_sees_read_only_signals_and_a_wrong_shape_is_an_error(lib):
 @pytest.mark.parametrize("fast", [1, 2])
 def test_the_lockstep_loop_keeps_the_thread_count_its_blocks_measure_faster(monkeypatch, fast):
     """ThreadChoice on a clock where a sample costs 1 s on the ``fast`` count and 3 s on the other: blocks 0
-    and 1 on 2 threads, block 2 on one, then the faster count, the other measured again every EVERY blocks;
-    with one thread asked, always one."""
+    and 1 on 2 threads, block 2 on one, then the faster count, the other measured again 16, 32, 64 blocks
+    later (it keeps losing); when the costs swap, the choice follows (at once when the count in use gets slower
+    than the other's last block, else at the next measurement, and the wait starts over); with one thread
+    asked, always one."""
     from flexarm.sim import batch
 
     now = [0.0]
     monkeypatch.setattr(batch.time, "perf_counter", lambda: now[0])
-    choice, B, E = batch.ThreadChoice(2), batch.ThreadChoice.BLOCK, batch.ThreadChoice.EVERY
-    counts = []
-    for k in range(40 * B):
-        counts.append(choice.at(k))
-        now[0] += 1.0 if counts[-1] == fast else 3.0
-    blocks = [counts[j * B:(j + 1) * B] for j in range(40)]
-    assert all(len(set(block)) == 1 for block in blocks)  # one count per block
+    B, E = batch.ThreadChoice.BLOCK, batch.ThreadChoice.EVERY
     slow = 3 - fast
-    want = [2, 2, 1] + [slow if j % E == 0 else fast for j in range(3, 40)]
-    assert [block[0] for block in blocks] == want
+
+    def run(choice, blocks, cheap):
+        firsts = []
+        for j in range(blocks):
+            for k in range(j * B, (j + 1) * B):
+                c = choice.at(k)
+                assert k % B == 0 or c == firsts[-1]  # one count per block
+                if k % B == 0:
+                    firsts.append(c)
+                now[0] += 1.0 if c == cheap(j) else 3.0
+        return firsts
+
+    choice = batch.ThreadChoice(2)
+    firsts = run(choice, 150, lambda j: fast)
+    probes = (2 + E, 2 + 3 * E, 2 + 7 * E)  # 18, 50, 114
+    assert firsts == [2, 2, 1] + [slow if j in probes else fast for j in range(3, 150)]
     assert choice.walls == {fast: 1.0 * B, slow: 3.0 * B}
+    swapped = run(batch.ThreadChoice(2), 120, lambda j: fast if j < 30 else slow)  # the load changes at block 30
+    assert swapped[:31] == firsts[:31]
+    if fast == 2:  # the measurement of block 50 finds one thread faster now: kept, the wait 16 blocks again
+        assert swapped[31:51] == [2] * 19 + [1] and set(swapped[51:66]) == {1} and swapped[66] == 2
+    else:  # block 30 on one thread took longer than 2 threads' last block: 2 threads from block 31 on
+        assert set(swapped[31:50]) == {2} and swapped[50] == 1 and set(swapped[51:114]) == {2}
     one = batch.ThreadChoice(1)
     assert {one.at(k) for k in range(5 * B)} == {1}

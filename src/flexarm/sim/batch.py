@@ -234,17 +234,21 @@ class ThreadChoice:
     cores, the second thread waits for its time slice at every sample and the batch can fall to ~0.6 of the
     sequential runs (64 panda rollouts of a Python motor PD, 2 cores, one held: benchmarks/bench_batch.py).
     So the loop runs blocks of :attr:`BLOCK` samples: block 0 on ``threads`` (the laws' resets, not
-    measured), block 1 on ``threads``, block 2 on one thread, then on whichever took less wall time, the
-    other count measured again every :attr:`EVERY` blocks (the load of a shared machine changes). Each
-    rollout's arithmetic does not depend on the count: the same bits either way."""
+    measured), block 1 on ``threads``, block 2 on one thread, then on whichever took less wall time. The count
+    not in use is measured again :attr:`EVERY` blocks later (the load of a shared machine changes); each time it
+    loses, the wait to the next measurement doubles, up to :attr:`LONGEST` blocks, and when it wins it is kept
+    and the wait starts over. Each rollout's arithmetic does not depend on the count: the same bits either
+    way."""
 
     BLOCK = 32  #: samples per measured block
-    EVERY = 16  #: blocks between two measurements of the count not in use
+    EVERY = 16  #: blocks from the choice to the first measurement of the count not in use
+    LONGEST = 256  #: the longest wait [blocks] between two such measurements
 
     def __init__(self, threads: int):
         self.threads = int(threads)
         self.walls = {self.threads: np.inf, 1: np.inf}  # wall time [s] of the last block on each count
         self.count, self._block, self._start = self.threads, -1, 0.0
+        self._wait, self._probe = self.EVERY, 2 + self.EVERY  # the block of the next measurement
 
     def at(self, k: int) -> int:
         """The thread count for sample k (the samples of a run in order, from 0)."""
@@ -253,11 +257,14 @@ class ThreadChoice:
         now = time.perf_counter()
         if self._block >= 1:
             self.walls[self.count] = now - self._start
-        self._block, self._start = k // self.BLOCK, now
-        j = self._block
+        j, probed = k // self.BLOCK, self._block == self._probe
+        self._block, self._start = j, now
         best = min(self.walls, key=self.walls.get)  # ties (both inf) go to ``threads``
+        if probed:  # the count not in use was measured in the block that just ended
+            self._wait = self.EVERY if best == self.count else min(2 * self._wait, self.LONGEST)
+            self._probe = j - 1 + self._wait
         other = 1 if best == self.threads else self.threads
-        self.count = (self.threads if j <= 1 else 1 if j == 2 else other if j % self.EVERY == 0 else best)
+        self.count = self.threads if j <= 1 else 1 if j == 2 else other if j == self._probe else best
         return self.count
 
 
