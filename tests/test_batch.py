@@ -246,41 +246,55 @@ def test_batched_sees_read_only_signals_and_a_wrong_shape_is_an_error(lib):
         simulate_batch(scara, [Short(1.0, 0.0, 0.1) for _ in range(2)], ref, duration=0.05, sample_time=1e-3)
 
 
-@pytest.mark.parametrize("fast", [1, 2])
-def test_the_lockstep_loop_keeps_the_thread_count_its_blocks_measure_faster(monkeypatch, fast):
-    """ThreadChoice on a clock where a sample costs 1 s on the ``fast`` count and 3 s on the other: blocks 0
-    and 1 on 2 threads, block 2 on one, then the faster count, the other measured again 16, 32, 64 blocks
-    later (it keeps losing); when the costs swap, the choice follows (at once when the count in use gets slower
-    than the other's last block, else at the next measurement, and the wait starts over); with one thread
-    asked, always one."""
+def _choices(monkeypatch, threads, blocks, cost):
+    """The counts ThreadChoice(threads) picks for the samples of ``blocks`` blocks on a fake clock where a
+    sample of block j on count c takes cost(j, c) s; per block, as (count, samples) runs."""
     from flexarm.sim import batch
 
     now = [0.0]
     monkeypatch.setattr(batch.time, "perf_counter", lambda: now[0])
-    B, E = batch.ThreadChoice.BLOCK, batch.ThreadChoice.EVERY
-    slow = 3 - fast
+    choice, B = batch.ThreadChoice(threads), batch.ThreadChoice.BLOCK
+    runs = []
+    for j in range(blocks):
+        block = []
+        for k in range(j * B, (j + 1) * B):
+            c = choice.at(k)
+            if block and block[-1][0] == c:
+                block[-1][1] += 1
+            else:
+                block.append([c, 1])
+            now[0] += cost(j, c)
+        runs.append([tuple(r) for r in block])
+    return runs, choice
 
-    def run(choice, blocks, cheap):
-        firsts = []
-        for j in range(blocks):
-            for k in range(j * B, (j + 1) * B):
-                c = choice.at(k)
-                assert k % B == 0 or c == firsts[-1]  # one count per block
-                if k % B == 0:
-                    firsts.append(c)
-                now[0] += 1.0 if c == cheap(j) else 3.0
-        return firsts
 
-    choice = batch.ThreadChoice(2)
-    firsts = run(choice, 150, lambda j: fast)
-    probes = (2 + E, 2 + 3 * E, 2 + 7 * E)  # 18, 50, 114
-    assert firsts == [2, 2, 1] + [slow if j in probes else fast for j in range(3, 150)]
-    assert choice.walls == {fast: 1.0 * B, slow: 3.0 * B}
-    swapped = run(batch.ThreadChoice(2), 120, lambda j: fast if j < 30 else slow)  # the load changes at block 30
-    assert swapped[:31] == firsts[:31]
-    if fast == 2:  # the measurement of block 50 finds one thread faster now: kept, the wait 16 blocks again
-        assert swapped[31:51] == [2] * 19 + [1] and set(swapped[51:66]) == {1} and swapped[66] == 2
-    else:  # block 30 on one thread took longer than 2 threads' last block: 2 threads from block 31 on
-        assert set(swapped[31:50]) == {2} and swapped[50] == 1 and set(swapped[51:114]) == {2}
-    one = batch.ThreadChoice(1)
-    assert {one.at(k) for k in range(5 * B)} == {1}
+@pytest.mark.parametrize("fast", [1, 2])
+def test_the_lockstep_loop_keeps_the_thread_count_its_blocks_measure_faster(monkeypatch, fast):
+    """ThreadChoice on a clock where a sample costs 1 s on the ``fast`` count and 3 s on the other: blocks 0
+    and 1 on one thread, block 2 measures 2 threads, then the faster count, the other measured 16, then 32,
+    then 64 blocks later (it keeps losing); a measurement of the slower count stops after 4 samples."""
+    from flexarm.sim import batch
+
+    B, slow = batch.ThreadChoice.BLOCK, 3 - fast
+    runs, choice = _choices(monkeypatch, 2, 150, lambda j, c: 1.0 if c == fast else 3.0)
+    full, cut = [(fast, B)], [(slow, 4), (fast, B - 4)]
+    if fast == 1:  # block 2 loses after 4 samples; then blocks 34 (wait 32) and 98 (64) measure 2 threads again
+        want = [[(1, B)]] * 2 + [cut] + [cut if j in (34, 98) else full for j in range(3, 150)]
+    else:  # blocks 0-1 slow, block 2 wins; one thread measured at 18 (wait 16), 50 (32), 114 (64)
+        want = [[(1, B)]] * 2 + [full] + [cut if j in (18, 50, 114) else full for j in range(3, 150)]
+    assert runs == want
+    assert choice.pace == {fast: 1.0, slow: 3.0}
+
+
+def test_the_thread_choice_follows_a_change_of_load(monkeypatch):
+    """2 threads cheaper until block 30, one thread after: the count in use keeps its place while its pace
+    ties the other's last one, the measurement of block 50 switches (a whole block: it wins), and the wait is
+    16 blocks again (block 66 measures 2 threads, cut after 4 samples); one thread asked: always one."""
+    from flexarm.sim import batch
+
+    B = batch.ThreadChoice.BLOCK
+    runs, _ = _choices(monkeypatch, 2, 80, lambda j, c: 1.0 if (c == 2) == (j < 30) else 3.0)
+    assert [r[0][0] for r in runs[3:50]] == [2] * 15 + [1] + [2] * 31  # block 18: one thread measured, cut
+    assert runs[50] == [(1, B)] and all(r == [(1, B)] for r in runs[51:66]) and runs[66] == [(2, 4), (1, B - 4)]
+    runs, _ = _choices(monkeypatch, 1, 10, lambda j, c: 1.0)
+    assert all(r == [(1, B)] for r in runs)

@@ -233,39 +233,65 @@ class ThreadChoice:
     A lockstep sample ends in one barrier (``fj_advance_batch``): when another process holds one of the
     cores, the second thread waits for its time slice at every sample and the batch can fall to ~0.6 of the
     sequential runs (64 panda rollouts of a Python motor PD, 2 cores, one held: benchmarks/bench_batch.py).
-    So the loop runs blocks of :attr:`BLOCK` samples: block 0 on ``threads`` (the laws' resets, not
-    measured), block 1 on ``threads``, block 2 on one thread, then on whichever took less wall time. The count
-    not in use is measured again :attr:`EVERY` blocks later (the load of a shared machine changes); each time it
-    loses, the wait to the next measurement doubles, up to :attr:`LONGEST` blocks, and when it wins it is kept
-    and the wait starts over. Each rollout's arithmetic does not depend on the count: the same bits either
-    way."""
+    So the loop runs blocks of :attr:`BLOCK` samples and keeps the count of the lower measured wall time per
+    sample: blocks 0 and 1 on one thread (block 0 holds the laws' resets and is not measured), block 2 on
+    ``threads``, and later the count not in use again, :attr:`EVERY` blocks after the choice (the load of a
+    shared machine changes). A measurement that has already taken :attr:`PACE` times the other count's pace
+    after :attr:`FIRST` samples stops there (the rest of its block on the other count), so a loaded core
+    costs a few samples per measurement, not a block; each time the count measured loses, the wait to the
+    next measurement doubles, up to :attr:`LONGEST` blocks, and when it wins it is kept and the wait starts
+    over. A count in use whose block turns out slower than the other's last pace gives way at once. Each
+    rollout's arithmetic does not depend on the count: the same bits either way."""
 
-    BLOCK = 32  #: samples per measured block
-    EVERY = 16  #: blocks from the choice to the first measurement of the count not in use
+    BLOCK = 32  #: samples per block
+    EVERY = 16  #: blocks from a choice to the next measurement of the count not in use
     LONGEST = 256  #: the longest wait [blocks] between two such measurements
+    PACE = 1.5  #: a measurement stops once its samples took this many times the other count's pace ...
+    FIRST = 4  #: ... after at least this many samples
 
     def __init__(self, threads: int):
         self.threads = int(threads)
-        self.walls = {self.threads: np.inf, 1: np.inf}  # wall time [s] of the last block on each count
-        self.count, self._block, self._start = self.threads, -1, 0.0
-        self._wait, self._probe = self.EVERY, 2 + self.EVERY  # the block of the next measurement
+        self.pace = {1: np.inf, self.threads: np.inf}  # wall time per sample [s], the last measured
+        self.count = 1
+        self._block, self._start, self._k0 = -1, 0.0, 0  # the block under way, its (remaining) stretch
+        self._measuring = False  # the block under way measures the count not in use
+        self._wait, self._next = self.EVERY, 2  # the block of the next measurement
+
+    def _other(self, count: int) -> int:
+        return 1 if count == self.threads else self.threads
 
     def at(self, k: int) -> int:
         """The thread count for sample k (the samples of a run in order, from 0)."""
-        if self.threads == 1 or k % self.BLOCK:
+        if self.threads == 1:
+            return 1
+        if k % self.BLOCK:
+            if self._measuring and k - self._k0 >= self.FIRST:
+                now = time.perf_counter()
+                if now - self._start > self.PACE * self.pace[self._other(self.count)] * (k - self._k0):
+                    self._settle(now, k)  # slower already: the rest of the block on the other count
             return self.count
         now = time.perf_counter()
-        if self._block >= 1:
-            self.walls[self.count] = now - self._start
-        j, probed = k // self.BLOCK, self._block == self._probe
-        self._block, self._start = j, now
-        best = min(self.walls, key=self.walls.get)  # ties (both inf) go to ``threads``
-        if probed:  # the count not in use was measured in the block that just ended
-            self._wait = self.EVERY if best == self.count else min(2 * self._wait, self.LONGEST)
-            self._probe = j - 1 + self._wait
-        other = 1 if best == self.threads else self.threads
-        self.count = self.threads if j <= 1 else 1 if j == 2 else other if j == self._probe else best
+        if self._block >= 1 and k > self._k0:
+            if self._measuring:
+                self._settle(now, k)
+            else:
+                self.pace[self.count] = (now - self._start) / (k - self._k0)
+        self._block, self._start, self._k0 = k // self.BLOCK, now, k
+        if self._block == self._next:
+            self._measuring, self.count = True, self._other(self.count)
+        elif self.pace[self._other(self.count)] < self.pace[self.count]:
+            self.count = self._other(self.count)
         return self.count
+
+    def _settle(self, now: float, k: int) -> None:
+        """End the measurement of ``count`` at sample k: keep it when its pace beats the other's."""
+        measured, other = self.count, self._other(self.count)
+        self.pace[measured] = (now - self._start) / (k - self._k0)
+        won = self.pace[measured] < self.pace[other]
+        self._wait = self.EVERY if won else min(2 * self._wait, self.LONGEST)
+        self._next = self._block + self._wait
+        self._measuring, self.count = False, measured if won else other
+        self._start, self._k0 = now, k
 
 
 def _batched_sample(batched, kernels, k: int, r) -> None:
