@@ -71,6 +71,11 @@ def test_batch_equals_the_sequential_runs(lib, threads):
     assert batch[3].internals["u_law"].shape == (len(batch[3].t), 2)
     for r in batch:  # the Results own writable copies of the shared, read-only reference table
         assert r.ref["q"].flags.writeable
+    # Python laws: lockstep; each Result says how its group's samples were stepped (every sample once)
+    for group in (batch[:3], batch[3:]):
+        split = group[0].meta["lockstep_threads"]
+        assert all(r.meta["lockstep_threads"] == split for r in group)
+        assert set(split) == {1, threads} and sum(split.values()) == max(len(r.t) for r in group)
 
 
 def test_batch_on_the_panda_with_initial_states(lib):
@@ -284,6 +289,8 @@ def test_the_lockstep_loop_keeps_the_thread_count_its_blocks_measure_faster(monk
         want = [[(1, B)]] * 2 + [full] + [cut if j in (18, 50, 114) else full for j in range(3, 150)]
     assert runs == want
     assert choice.pace == {fast: 1.0, slow: 3.0}
+    assert choice.samples == {c: sum(n for block in runs for cc, n in block if cc == c) for c in (1, 2)}
+    assert sum(choice.samples.values()) == 150 * B
 
 
 def test_the_thread_choice_follows_a_change_of_load(monkeypatch):

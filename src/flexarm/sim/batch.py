@@ -41,7 +41,9 @@ def simulate_batch(plants, controllers, reference, *, duration: float | None = N
     duration=duration, sample_time=sample_time, x0=x0[b], runaway=runaway, on_divergence="return")``
     with ideal sensors and no observer, bit for bit. A rollout that diverges stops there (partial
     Result, ``meta["status"] == "diverged"``, ``meta["divergence"]`` as ``simulate`` writes it) and the
-    others go on. ``meta["wall_time"]`` of every Result is the wall time of the whole batch.
+    others go on. ``meta["wall_time"]`` of every Result is the wall time of the whole batch; a rollout of the
+    lockstep loop (Python laws) also says in ``meta["lockstep_threads"]`` how many of its group's samples ran
+    their plant steps on how many threads ({threads: samples}, :class:`ThreadChoice`).
 
     Parameters
     ----------
@@ -111,22 +113,25 @@ def simulate_batch(plants, controllers, reference, *, duration: float | None = N
                 for p, c, x in zip(plants, controllers, x0s, strict=True)]
     kernels = [Kernel(loop, grid, x, runaway=runaway) for loop, x in zip(loops, x0s, strict=True)]
     wall = time.perf_counter()
-    done, status, failure = [], [], []
+    done, status, failure, split = [], [], [], [None] * B
     if all(kernel.compiled is not None for kernel in kernels):
         done, status, failure = _parallel(lib, kernels, int(threads))
     else:
         batched = batched_law(controllers) if all(kernel.sample == kernel._sample_direct for kernel in kernels) \
             else None
         for i in range(0, B, int(group)):
-            part = _lockstep(lib, kernels[i:i + group], grid.rows(), int(threads), batched)
+            *part, samples = _lockstep(lib, kernels[i:i + group], grid.rows(), int(threads), batched)
             for acc, got in zip((done, status, failure), part, strict=True):
                 acc.extend(got)
+            split[i:i + group] = [samples] * len(part[0])
     ee, ee_ref = _end_effector(lib, kernels, done, int(threads))
     results = []
     for b, kernel in enumerate(kernels):
         result, message = kernel.result(done[b], status[b], failure[b], wall, ee=ee[b], ee_ref=ee_ref[b])
         if message is not None:
             result.meta["divergence"]["message"] = message
+        if split[b] is not None:
+            result.meta["lockstep_threads"] = dict(split[b])
         results.append(result)
     wall = time.perf_counter() - wall
     for result in results:
@@ -190,7 +195,8 @@ def _lockstep(lib, kernels, ref_rows, threads: int, batched=None):
     """The batched loop: per sample every running kernel's :meth:`~flexarm.sim.kernel.Kernel.sample` (with
     ``batched``, the laws' :func:`~flexarm.protocols.batched_law` hook, one call for all from the second sample
     on: :func:`_batched_sample`), then one ``fj_advance_batch`` call for all (the plants bound to the kernels'
-    buffers); returns per rollout (samples done, status, failure) as :meth:`~flexarm.sim.kernel.Kernel.run`."""
+    buffers); returns per rollout (samples done, status, failure) as :meth:`~flexarm.sim.kernel.Kernel.run`,
+    and the group's {thread count: samples} (:attr:`ThreadChoice.samples`)."""
     B, N = len(kernels), kernels[0].grid.N
     done, status, failure = [N] * B, ["ok"] * B, [None] * B
     active = list(range(B))
@@ -224,7 +230,7 @@ def _lockstep(lib, kernels, ref_rows, threads: int, batched=None):
     except KeyboardInterrupt:  # Ctrl-C: keep the samples every running rollout finished
         for b in active:
             done[b], status[b] = max(k, 0), "interrupted"
-    return done, status, failure
+    return done, status, failure, choice.samples
 
 
 class ThreadChoice:
@@ -241,7 +247,8 @@ class ThreadChoice:
     costs a few samples per measurement, not a block; each time the count measured loses, the wait to the
     next measurement doubles, up to :attr:`LONGEST` blocks, and when it wins it is kept and the wait starts
     over. A count in use whose block turns out slower than the other's last pace gives way at once. Each
-    rollout's arithmetic does not depend on the count: the same bits either way."""
+    rollout's arithmetic does not depend on the count: the same bits either way; :attr:`samples` counts the
+    samples given to each count (the Results say it: ``meta["lockstep_threads"]``)."""
 
     BLOCK = 32  #: samples per block
     EVERY = 16  #: blocks from a choice to the next measurement of the count not in use
@@ -253,6 +260,7 @@ class ThreadChoice:
         self.threads = int(threads)
         self.pace = {1: np.inf, self.threads: np.inf}  # wall time per sample [s], the last measured
         self.count = 1
+        self.samples = {1: 0, self.threads: 0}  # samples handed to each count
         self._block, self._start, self._k0 = -1, 0.0, 0  # the block under way, its (remaining) stretch
         self._measuring = False  # the block under way measures the count not in use
         self._wait, self._next = self.EVERY, 2  # the block of the next measurement
@@ -262,6 +270,11 @@ class ThreadChoice:
 
     def at(self, k: int) -> int:
         """The thread count for sample k (the samples of a run in order, from 0)."""
+        count = self._pick(k)
+        self.samples[count] += 1
+        return count
+
+    def _pick(self, k: int) -> int:
         if self.threads == 1:
             return 1
         if k % self.BLOCK:
