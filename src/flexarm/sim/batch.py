@@ -196,7 +196,7 @@ def _lockstep(lib, kernels, ref_rows, threads: int, batched=None):
     ``batched``, the laws' :func:`~flexarm.protocols.batched_law` hook, one call for all from the second sample
     on: :func:`_batched_sample`), then one ``fj_advance_batch`` call for all (the plants bound to the kernels'
     buffers); returns per rollout (samples done, status, failure) as :meth:`~flexarm.sim.kernel.Kernel.run`,
-    and the group's {thread count: samples} (:attr:`ThreadChoice.samples`)."""
+    and the group's {thread count: samples} (``ThreadChoice.samples``)."""
     B, N = len(kernels), kernels[0].grid.N
     done, status, failure = [N] * B, ["ok"] * B, [None] * B
     active = list(range(B))
@@ -247,7 +247,7 @@ class ThreadChoice:
     costs a few samples per measurement, not a block; each time the count measured loses, the wait to the
     next measurement doubles, up to :attr:`LONGEST` blocks, and when it wins it is kept and the wait starts
     over. A count in use whose block turns out slower than the other's last pace gives way at once. Each
-    rollout's arithmetic does not depend on the count: the same bits either way; :attr:`samples` counts the
+    rollout's arithmetic does not depend on the count: the same bits either way; ``samples`` counts the
     samples given to each count (the Results say it: ``meta["lockstep_threads"]``)."""
 
     BLOCK = 32  #: samples per block
